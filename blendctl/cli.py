@@ -1,0 +1,184 @@
+"""The typer face of blendctl: parses, calls one function per command, prints. No logic here.
+
+Exit codes: 0 success, 1 a process ran and failed, 2 bad input (a message naming the file
+and the field, never a traceback), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from datetime import datetime
+from enum import Enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from blendctl.errors import BlendctlError
+
+app = typer.Typer(
+    help="Contact-rich manipulation processes on a simulated Franka Panda.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+out = Console()
+err = Console(stderr=True)
+
+
+class Switch(str, Enum):
+    """Switching methods available on the command line."""
+
+    oracle = "oracle"
+    baseline = "baseline"
+
+
+def _fail(exc: BlendctlError) -> typer.Exit:
+    err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
+    return typer.Exit(2)
+
+
+@app.command()
+def validate(
+    recipes: Annotated[list[Path], typer.Argument(help="Recipe YAML files to check.")],
+) -> None:
+    """Validate recipe files; exit 2 naming the file and field of every problem."""
+    from blendctl.recipe import load_recipe
+
+    bad = 0
+    for path in recipes:
+        try:
+            recipe = load_recipe(path)
+        except BlendctlError as exc:
+            err.print(str(exc), highlight=False, markup=False)
+            bad += 1
+            continue
+        out.print(f"[green]ok[/] {path}: {recipe.name} ({len(recipe.bos)} BOs)", highlight=False)
+    if bad:
+        raise typer.Exit(2)
+
+
+@app.command("recipes")
+def list_recipes() -> None:
+    """List the shipped processes with their BO sequences."""
+    from blendctl.recipe import load_recipe, recipes_dir
+
+    table = Table(title="shipped processes")
+    for col in ("process", "tool", "fixture", "BO sequence", "description"):
+        table.add_column(col)
+    for path in sorted(recipes_dir().glob("*.yaml")):
+        try:
+            r = load_recipe(path)
+        except BlendctlError as exc:
+            raise _fail(exc) from None
+        table.add_row(r.name, r.tool, r.fixture, " → ".join(bo.label for bo in r.bos), r.description)
+    out.print(table)
+
+
+@app.command()
+def run(
+    process: Annotated[str, typer.Argument(help="Process name (e.g. usb, touch) or a recipe file.")],
+    pos: Annotated[str, typer.Option("--pos", help="Execution position: A, B or a training position.")] = "A",
+    switch: Annotated[Switch, typer.Option("--switch", help="Switching method.")] = Switch.oracle,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the first trial; trial i uses seed + i.")] = 1,
+    trials: Annotated[int, typer.Option("--trials", min=1, help="Number of trials.")] = 1,
+    log_dir: Annotated[Path, typer.Option("--log-dir", help="Folder for the MCAP logs.")] = Path("logs"),
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object per trial.")] = False,
+) -> None:
+    """Run a process on the simulated Panda; one MCAP log per trial."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from blendctl.executor import run_trial
+    from blendctl.recipe import load_recipe, resolve_process
+
+    try:
+        path = resolve_process(process)
+        recipe = load_recipe(path)
+        recipe.positions.get(pos)
+    except KeyError as exc:
+        raise _fail(BlendctlError(f"{process}: {exc.args[0]}")) from None
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    text = path.read_text(encoding="utf-8")
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    horizon = sum(bo.timeout_s for bo in recipe.bos)
+    results = []
+    progress = Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.fields[bo]}"),
+        TimeElapsedColumn(),
+        console=err,
+        transient=as_json,
+    )
+    try:
+        with progress:
+            for i in range(trials):
+                trial_seed = seed + i
+                task = progress.add_task(f"{recipe.name} {pos} {switch.value} seed {trial_seed}", total=horizon, bo="")
+                log_path = log_dir / recipe.name / f"{stamp}-{pos}-{switch.value}-s{trial_seed}.mcap"
+
+                def report(t_s: float, bo: str, task: int = task) -> None:
+                    progress.update(task, completed=t_s, bo=bo)
+
+                result = run_trial(recipe, text, pos, switch.value, trial_seed, log_path, progress=report)
+                progress.update(task, completed=horizon, bo=result.reason)
+                results.append(result)
+                if as_json:
+                    sys.stdout.write(json.dumps(result.to_json()) + "\n")
+                    sys.stdout.flush()
+    except KeyboardInterrupt:
+        err.print("[yellow]interrupted[/]: the current trial's log was closed with an 'interrupted' event")
+        raise typer.Exit(130) from None
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    if not as_json:
+        table = Table(title=f"{recipe.name} at {pos}, {switch.value} switching")
+        for col in ("seed", "outcome", "reason", "duration [s]", "tank min [J]", "log"):
+            table.add_column(col)
+        for r in results:
+            mark = "[green]success[/]" if r.success else "[red]failure[/]"
+            table.add_row(str(r.seed), mark, r.reason, f"{r.duration_s:.3f}", f"{r.tank_min_j:.3f}", r.log)
+        out.print(table)
+        n_ok = sum(r.success for r in results)
+        out.print(f"{n_ok}/{len(results)} trials succeeded")
+    if not all(r.success for r in results):
+        raise typer.Exit(1)
+
+
+@app.command()
+def inspect(log: Annotated[Path, typer.Argument(help="An MCAP run log.")]) -> None:
+    """Summarise a run log: metadata, events, outcome."""
+    from blendctl.runlog import read_run, summarize
+
+    try:
+        summary = summarize(read_run(log))
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    table = Table(title=str(log), show_header=False)
+    table.add_column("key")
+    table.add_column("value")
+    for key in ("n_steps", "duration_s", "outcome", "reason", "n_events"):
+        table.add_row(key, str(summary.get(key)))
+    meta = read_run(log).metadata
+    for key in ("process", "position", "method", "seed", "code_version", "bo_labels"):
+        table.add_row(key, meta.get(key, ""))
+    out.print(table)
+    events = Table(title="events")
+    events.add_column("t \\[s]", justify="right")
+    events.add_column("kind")
+    for ev in summary.get("events", []):
+        events.add_row(f"{ev['t_s']:.3f}", ev["kind"])
+    out.print(events)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

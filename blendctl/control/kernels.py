@@ -1,0 +1,261 @@
+"""Compiled arithmetic of the 1 kHz control step (numba, cached on disk).
+
+The equations are documented where they are used (:mod:`~blendctl.control.ufic`,
+:mod:`~blendctl.control.pqm`, :mod:`~blendctl.dynamics`); these kernels are their
+element-wise arithmetic on 3-, 6- and 7-vectors, fused so that one control step makes a
+handful of calls instead of a few hundred tiny numpy operations, each of which costs more
+in interpreter overhead than in arithmetic. Inputs are plain float64 arrays; nothing here
+allocates more than its outputs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from blendctl.state import F64
+
+
+@njit(cache=True)
+def rotation_vector(rot: F64) -> F64:  # pragma: no cover - compiled
+    """Rotation vector (axis * angle) [rad] of a 3x3 rotation matrix, robust near 0 and pi."""
+    cos = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
+    cos = min(1.0, max(-1.0, cos))
+    angle = math.acos(cos)
+    out = np.empty(3)
+    out[0] = 0.5 * (rot[2, 1] - rot[1, 2])
+    out[1] = 0.5 * (rot[0, 2] - rot[2, 0])
+    out[2] = 0.5 * (rot[1, 0] - rot[0, 1])
+    if angle < 1e-6:
+        return out
+    if angle < math.pi - 1e-4:
+        f = angle / math.sin(angle)
+        out *= f
+        return out
+    # Near pi: axis from the diagonal of R = 2 a a^T - I, signs from the off-diagonal terms.
+    k = 0
+    for i in range(3):
+        out[i] = math.sqrt(max(0.0, (rot[i, i] + 1.0) * 0.5))
+        if out[i] > out[k]:
+            k = i
+    for j in range(3):
+        if j != k:
+            out[j] = math.copysign(out[j], rot[k, j] + rot[j, k])
+    n = math.sqrt(out[0] ** 2 + out[1] ** 2 + out[2] ** 2)
+    out *= angle / n
+    return out
+
+
+@njit(cache=True)
+def relative_rotation_vector(rot_a: F64, rot_b: F64) -> F64:  # pragma: no cover - compiled
+    """Rotation vector of R_a R_b^T [rad] (the orientation error x_d - x for R_a = R_d, R_b = R)."""
+    rel = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            rel[i, j] = rot_a[i, 0] * rot_b[j, 0] + rot_a[i, 1] * rot_b[j, 1] + rot_a[i, 2] * rot_b[j, 2]
+    return rotation_vector(rel)
+
+
+@njit(cache=True)
+def ufic_wrench(
+    stiffness: F64,
+    damping_fixed: F64,
+    critical_factor: F64,
+    min_damping: F64,
+    lambda_c: F64,
+    feedforward: F64,
+    position: F64,
+    rotation: F64,
+    twist: F64,
+    ref_position: F64,
+    ref_rotation: F64,
+    ref_velocity: F64,
+    wrench_desired: F64,
+    wrench_ext: F64,
+    integral: F64,
+    force_p: float,
+    force_i: float,
+    integral_bound: float,
+    dt_s: float,
+) -> tuple[F64, F64, F64]:  # pragma: no cover - compiled
+    """f_imp of (4) and f_frc of (5), per axis; returns (f_imp, f_frc, new integral).
+
+    D_ii is ``damping_fixed`` where that is >= 0, else 2 zeta sqrt(M_C,ii K_ii) (critical,
+    ``critical_factor`` = 2 zeta sqrt(K_ii)), floored by ``min_damping``. ``feedforward`` is
+    M_C x_ddot_d + C_C x_dot_d; the force error is f_d - (-f_ext).
+    """
+    rot_err = relative_rotation_vector(ref_rotation, rotation)
+    f_imp = np.empty(6)
+    f_frc = np.empty(6)
+    new_integral = np.empty(6)
+    for i in range(6):
+        x_err = ref_position[i] - position[i] if i < 3 else rot_err[i - 3]
+        d = damping_fixed[i] if damping_fixed[i] >= 0.0 else critical_factor[i] * math.sqrt(lambda_c[i, i])
+        d = max(d, min_damping[i])
+        f_imp[i] = stiffness[i] * x_err + d * (ref_velocity[i] - twist[i]) + feedforward[i]
+        err = wrench_desired[i] + wrench_ext[i]
+        acc = min(integral_bound, max(-integral_bound, integral[i] + err * dt_s))
+        new_integral[i] = acc
+        f_frc[i] = wrench_desired[i] + force_p * err + force_i * acc
+    return f_imp, f_frc, new_integral
+
+
+@njit(cache=True)
+def joint_torques(
+    jacobian: F64,
+    jbar: F64,
+    gravity_torque: F64,
+    wrench: F64,
+    q: F64,
+    dq: F64,
+    mass_matrix: F64,
+    posture_q: F64,
+    posture_stiffness: float,
+    torque_limits: F64,
+) -> F64:  # pragma: no cover - compiled
+    """tau = J^T w + g + N^T tau_posture, clipped, with N^T t = t - J^T (Jbar^T t) (see ufic)."""
+    n = q.shape[0]
+    tau_p = np.empty(n)
+    for j in range(n):
+        d = 2.0 * math.sqrt(posture_stiffness * mass_matrix[j, j])
+        tau_p[j] = posture_stiffness * (posture_q[j] - q[j]) - d * dq[j]
+    w = np.empty(6)
+    for i in range(6):
+        acc = 0.0
+        for j in range(n):
+            acc += jbar[j, i] * tau_p[j]
+        w[i] = wrench[i] - acc
+    tau = np.empty(n)
+    for j in range(n):
+        acc = tau_p[j] + gravity_torque[j]
+        for i in range(6):
+            acc += jacobian[i, j] * w[i]
+        tau[j] = min(torque_limits[j], max(-torque_limits[j], acc))
+    return tau
+
+
+@njit(cache=True)
+def task_space_terms(
+    jacobian: F64, minv: F64, dq: F64, tau_ext: F64, wrench_noise: F64
+) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
+    """Operational-space terms of (1) at the tool tip.
+
+    Returns:
+        (M_C = (J M^-1 J^T)^-1 (6, 6), Jbar = M^-1 J^T M_C (n, 6), twist J q_dot (6,),
+        f_ext = Jbar^T tau_ext + noise (6,)).
+    """
+    jminv = jacobian @ minv
+    lambda_c = np.linalg.inv(jminv @ jacobian.T)
+    jbar = jminv.T @ lambda_c
+    twist = jacobian @ dq
+    wrench = tau_ext @ jbar + wrench_noise
+    return lambda_c, jbar, twist, wrench
+
+
+@njit(cache=True)
+def momentum_observer_step(
+    mass: F64,
+    cor: F64,
+    grav: F64,
+    dq: F64,
+    tau_last_step: F64,
+    p0: F64,
+    integral: F64,
+    previous_terms: F64,
+    gain: float,
+    dt_s: float,
+    first: bool,
+) -> F64:  # pragma: no cover - compiled
+    """One step of the generalised-momentum observer; updates ``integral``/``previous_terms`` in place."""
+    n = dq.shape[0]
+    residual = np.empty(n)
+    for i in range(n):
+        p = 0.0
+        for j in range(n):
+            p += mass[i, j] * dq[j]
+        if first:
+            p0[i] = p
+            integral[i] = 0.0
+        else:
+            integral[i] += (tau_last_step[i] + previous_terms[i]) * dt_s
+        residual[i] = gain * (p - p0[i] - integral[i])
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += cor[j, i] * dq[j]  # C^T q_dot
+        previous_terms[i] = acc - grav[i] + residual[i]
+    return residual
+
+
+@njit(cache=True)
+def pqm_vector(
+    position: F64, rotation: F64, twist: F64, wrench_ext: F64, tau: F64, goal: F64, tool_mass_kg: float, g: float
+) -> F64:  # pragma: no cover - compiled
+    """s_t of (7) with (8)-(9); orientation relative to the tool-down frame diag(1, -1, -1)."""
+    s = np.empty(32)
+    rel = rotation.copy()
+    for i in range(3):
+        rel[i, 1] = -rotation[i, 1]
+        rel[i, 2] = -rotation[i, 2]
+    rv = rotation_vector(rel)
+    for i in range(3):
+        s[i] = position[i]
+        s[3 + i] = rv[i]
+        s[25 + i] = position[i] - goal[i]
+    for i in range(6):
+        s[6 + i] = twist[i]
+        s[12 + i] = wrench_ext[i]
+    for i in range(7):
+        s[18 + i] = tau[i]
+    dx, dy, dz = s[25], s[26], s[27]
+    vx, vy, vz = twist[0], twist[1], twist[2]
+    s[28] = math.sqrt(dx * dx + dy * dy + dz * dz)
+    s[29] = 0.5 * tool_mass_kg * (vx * vx + vy * vy + vz * vz)
+    s[30] = tool_mass_kg * g * dz
+    s[31] = tool_mass_kg * g * vz
+    return s
+
+
+@njit(cache=True)
+def axis_angle_matrix(rotvec: F64) -> F64:  # pragma: no cover - compiled
+    """Rotation matrix of a rotation vector [rad] (Rodrigues)."""
+    angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
+    out = np.eye(3)
+    if angle < 1e-12:
+        return out
+    x, y, z = rotvec[0] / angle, rotvec[1] / angle, rotvec[2] / angle
+    s, c = math.sin(angle), math.cos(angle)
+    v = 1.0 - c
+    out[0, 0], out[0, 1], out[0, 2] = c + x * x * v, x * y * v - z * s, x * z * v + y * s
+    out[1, 0], out[1, 1], out[1, 2] = y * x * v + z * s, c + y * y * v, y * z * v - x * s
+    out[2, 0], out[2, 1], out[2, 2] = z * x * v - y * s, z * y * v + x * s, c + z * z * v
+    return out
+
+
+@njit(cache=True)
+def interpolated_pose(
+    start_position: F64, start_rotation: F64, delta: F64, rotvec: F64, s: float, ds: float, dds: float
+) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
+    """Pose, twist and acceleration along a straight line and a constant-axis rotation at phase s.
+
+    Position p0 + s delta, orientation exp(s phi) R0; velocity ds (delta, phi); acceleration dds (delta, phi).
+    """
+    position = start_position + s * delta
+    rotation = axis_angle_matrix(s * rotvec) @ start_rotation
+    velocity = np.empty(6)
+    acceleration = np.empty(6)
+    for i in range(3):
+        velocity[i], velocity[3 + i] = ds * delta[i], ds * rotvec[i]
+        acceleration[i], acceleration[3 + i] = dds * delta[i], dds * rotvec[i]
+    return position, rotation, velocity, acceleration
+
+
+@njit(cache=True)
+def feedforward_wrench(
+    lambda_c: F64, jbar: F64, coriolis: F64, jdot: F64, velocity: F64, acceleration: F64
+) -> F64:  # pragma: no cover - compiled
+    """M_C x_ddot_d + C_C x_dot_d with C_C = Jbar^T C Jbar - M_C Jdot Jbar, without forming C_C."""
+    qd = jbar @ velocity
+    return lambda_c @ (acceleration - jdot @ qd) + (coriolis @ qd) @ jbar

@@ -1,0 +1,129 @@
+"""Pinocchio dynamics at the tool tip and the torque-based external-wrench observer.
+
+Per control step :class:`PandaDynamics` evaluates, from (q, q_dot) alone, the tool-tip
+Jacobian J, the joint inertia M, the Coriolis matrix C and gravity g, and from them the
+Cartesian quantities of (1): M_C = (J M^-1 J^T)^-1, C_C = Jbar^T C Jbar - M_C Jdot Jbar and
+f_g = Jbar^T g with the dynamically consistent inverse Jbar = M^-1 J^T M_C.
+
+:class:`MomentumObserver` estimates the external joint torque with the generalised-
+momentum observer (De Luca et al.):
+
+    r_k = K_o (p_k - p_0 - sum_{i<k} (tau_i + C_i^T q_dot_i - g_i + r_i) dt),   p = M q_dot,
+
+which converges to tau_ext with time constant 1/K_o, and maps it to the tool tip as
+f_ext = Jbar^T r (exact when the contact acts on the tool).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from blendctl.sim.robot import TIP_FRAME
+from blendctl.control import kernels
+from blendctl.state import F64, RobotState
+
+
+class PandaDynamics:
+    """Rigid-body dynamics of the Panda with its tool, from the URDF text MuJoCo also compiles."""
+
+    def __init__(self, urdf_xml: str) -> None:
+        self.model = pin.buildModelFromXML(urdf_xml)
+        self.data = self.model.createData()
+        self.tip_frame_id = self.model.getFrameId(TIP_FRAME)
+        self.nv = self.model.nv
+        self._lower = np.tril_indices(self.nv, -1)
+        probe = pin.crba(self.model, self.data, pin.neutral(self.model))
+        self._upper_only = bool(probe[1, 0] == 0.0 and probe[0, 1] != 0.0)
+
+    def compute(self, q: F64, dq: F64) -> tuple[F64, F64, F64, F64, F64, F64, F64]:
+        """Evaluate M, Minv, C, g, J, Jdot and the tool-tip placement at (q, q_dot).
+
+        Returns:
+            (M (7,7), Minv (7,7), C (7,7), g (7,), J (6,7), Jdot (6,7), oMf (4,4)).
+        """
+        model, data, fid = self.model, self.data, self.tip_frame_id
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # also kinematics and J
+        mass = pin.crba(model, data, q).copy()
+        minv = pin.computeMinverse(model, data, q).copy()
+        if self._upper_only:  # pinocchio < 4 fills the upper triangle only
+            mass[self._lower] = mass.T[self._lower]
+            minv[self._lower] = minv.T[self._lower]
+        cor = pin.computeCoriolisMatrix(model, data, q, dq)
+        grav = pin.computeGeneralizedGravity(model, data, q)
+        jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        jdot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        tip = pin.updateFramePlacement(model, data, fid)
+        return mass, minv, cor.copy(), grav.copy(), jac, jdot, tip.homogeneous
+
+    def snapshot(
+        self,
+        t_s: float,
+        q: F64,
+        dq: F64,
+        tau_measured: F64,
+        terms: tuple[F64, F64, F64, F64, F64, F64, F64],
+        tau_ext: F64,
+        wrench_noise: F64,
+    ) -> RobotState:
+        """Assemble the :class:`RobotState` of (1) from :meth:`compute`'s terms.
+
+        Args:
+            tau_ext: Observer estimate of the external joint torque (7,) [Nm].
+            wrench_noise: Sensor noise added to f_ext = Jbar^T tau_ext (6,) [N, Nm].
+        """
+        mass, minv, cor, grav, jac, jdot, placement = terms
+        lambda_c, jbar, twist, wrench_ext = kernels.task_space_terms(jac, minv, dq, tau_ext, wrench_noise)
+        return RobotState(
+            t_s=t_s,
+            q=q,
+            dq=dq,
+            tau_measured=tau_measured,
+            position=placement[:3, 3].copy(),
+            rotation=placement[:3, :3].copy(),
+            twist=twist,
+            jacobian=jac,
+            mass_matrix=mass,
+            lambda_c=lambda_c,
+            coriolis=cor,
+            jdot=jdot,
+            jbar=jbar,
+            gravity_torque=grav,
+            wrench_ext=tau_ext @ jbar + wrench_noise,
+        )
+
+
+class MomentumObserver:
+    """Generalised-momentum observer of the external joint torque (see module docstring).
+
+    Args:
+        gain_1_s: Observer gain K_o [1/s]; the estimate is a first-order filter of tau_ext
+            with this bandwidth.
+        dt_s: Control period [s].
+    """
+
+    def __init__(self, gain_1_s: float, dt_s: float) -> None:
+        self.gain = gain_1_s
+        self.dt = dt_s
+        self._p0: F64 | None = None
+        self._integral = np.zeros(7)
+        self._previous_terms = np.zeros(7)
+
+    def update(self, mass: F64, cor: F64, grav: F64, dq: F64, tau_last_step: F64) -> F64:
+        """Advance one step.
+
+        Args:
+            mass, cor, grav: M, C and g at the current configuration.
+            dq: Current joint velocities [rad/s].
+            tau_last_step: Measured joint torque that acted over the step just simulated [Nm].
+
+        Returns:
+            The estimated external joint torque r (7,) [Nm].
+        """
+        first = self._p0 is None
+        if self._p0 is None:
+            self._p0 = np.zeros(dq.shape[0])
+        return kernels.momentum_observer_step(
+            mass, cor, grav, dq, tau_last_step, self._p0, self._integral, self._previous_terms,
+            self.gain, self.dt, first,
+        )

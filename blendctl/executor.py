@@ -1,0 +1,462 @@
+"""The executor: runs a recipe's BO sequence on the simulated Panda at 1 kHz.
+
+The one place that steps the simulator. One control step, top to bottom (SPEC.md):
+
+    sense (q, q_dot, tau_j + noise; f_ext from the momentum observer + noise)
+    -> pinocchio: J, M_C, C_C, f_g                                  (1)
+    -> PQM vector s_t                                               (7)-(9)
+    -> switching policy: is the current BO done?                    (10)-(13) / baseline / oracle
+    -> blending weights                                             (14)-(19)
+    -> each active BO's UFIC wrench                                 (3)-(5)
+    -> f'_ctrl = sum w_BO f_ctrl,BO                                 (20)-(21)
+    -> energy tank and valve                                        (25)-(26)
+    -> tau = J^T rho f'_ctrl + g + null-space posture, clipped      (6), (27)
+    -> MuJoCo step; MCAP log record
+
+A run ends on success, on a failure with a distinct reason (premature transition, BO
+timeout, controller fault, empty tank, process not complete), or on an exception / Ctrl-C;
+in every case the MCAP log is closed with a last event saying how it ended.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from blendctl import __version__
+from blendctl import recipe as rc
+from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
+from blendctl.control.bos import BOContext, reference
+from blendctl.control.poses import quat_to_matrix
+from blendctl.control.pqm import N_PQM, pqm_vector
+from blendctl.control.tank import tank_step, valve
+from blendctl.control.ufic import UficGains, joint_torques, ufic
+from blendctl.dynamics import MomentumObserver, PandaDynamics
+from blendctl.runlog import RunLogWriter
+from blendctl.sim.robot import TORQUE_LIMITS_NM
+from blendctl.sim.scene import World, build_world
+from blendctl.state import F64, RobotState
+from blendctl.switching import SwitchingPolicy, SwitchInput, make_policy
+from blendctl.switching.oracle import true_end
+
+READY_Q = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+"""Start configuration before the per-trial spread: the Panda's ready pose, tool pointing down."""
+PREMATURE_GRACE_S = 0.25
+"""A BO's true end event may follow its detected end by at most this much [s]."""
+
+Progress = Callable[[float, str], None]
+
+
+@dataclass(frozen=True)
+class TrialSetup:
+    """Per-trial uncertainty drawn from the seed (SPEC.md: same seed, identical run)."""
+
+    seed: int
+    fixture_offset_m: tuple[float, float, float]
+    friction: float
+    q_start: tuple[float, ...]
+
+    @classmethod
+    def draw(cls, recipe: rc.Recipe, seed: int) -> TrialSetup:
+        """Draw the fixture offset (uniform in a disc), friction and start configuration."""
+        rnd = recipe.simulation.randomisation
+        rng = np.random.default_rng(seed)
+        radius = rnd.fixture_offset_m * np.sqrt(rng.uniform())
+        angle = rng.uniform(0.0, 2 * np.pi)
+        friction = rng.uniform(*rnd.friction)
+        spread = rng.uniform(-rnd.start_joint_spread_rad, rnd.start_joint_spread_rad, size=7)
+        return cls(
+            seed=seed,
+            fixture_offset_m=(float(radius * np.cos(angle)), float(radius * np.sin(angle)), 0.0),
+            friction=float(friction),
+            q_start=tuple(float(v) for v in READY_Q + spread),
+        )
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """Outcome of one trial, as printed by ``blendctl run --json``."""
+
+    process: str
+    position: str
+    method: str
+    seed: int
+    success: bool
+    reason: str
+    detail: str
+    duration_s: float
+    completion_time_s: float | None
+    tank_min_j: float
+    log: str
+    bo_end_times_s: list[float] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, object]:
+        """JSON-ready dict."""
+        return asdict(self)
+
+
+def code_version() -> str:
+    """Package version plus the git commit when run from a checkout."""
+    try:
+        commit = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=Path(__file__).resolve().parent,
+            capture_output=True,
+            text=True,
+            timeout=2,
+            check=False,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        commit = ""
+    return f"{__version__}+{commit}" if commit else __version__
+
+
+def _gains(g: rc.Gains) -> UficGains:
+    return UficGains(
+        stiffness=np.asarray(g.stiffness, dtype=float),
+        damping=None if g.damping == "critical" else np.asarray(g.damping, dtype=float),
+        damping_ratio=g.damping_ratio,
+        min_damping=np.asarray(g.min_damping, dtype=float),
+        force_p=g.force_p,
+        force_i=g.force_i,
+        integral_limit=g.force_integral_limit,
+    )
+
+
+class SensorNoise:
+    """Zero-mean Gaussian sensor noise, drawn in blocks (one RNG call per 1000 steps).
+
+    Per step: joint-torque noise (7,) [Nm] and f_ext noise (6,) [N, Nm] with the recipe's
+    standard deviations.
+    """
+
+    BLOCK = 1000
+
+    def __init__(self, cfg: rc.Noise, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._scale = np.array(
+            [cfg.joint_torque_nm] * 7 + [cfg.wrench_force_n] * 3 + [cfg.wrench_torque_nm] * 3
+        )
+        self._block = np.empty((0, 13))
+        self._i = 0
+
+    def next(self) -> tuple[F64, F64]:
+        """(joint-torque noise (7,), wrench noise (6,)) for one step."""
+        if self._i >= self._block.shape[0]:
+            self._block = self._rng.standard_normal((self.BLOCK, 13)) * self._scale
+            self._i = 0
+        sample = self._block[self._i]
+        self._i += 1
+        return sample[:7], sample[7:]
+
+
+class _Outcome(Exception):
+    """Raised inside the loop to end the run with a reason."""
+
+    def __init__(self, success: bool, reason: str, detail: str) -> None:
+        super().__init__(detail)
+        self.success, self.reason, self.detail = success, reason, detail
+
+
+def log_fields(n_bos: int) -> dict[str, int]:
+    """Per-step record layout of the MCAP log (all float32)."""
+    return {
+        "pqm": N_PQM,  # s_t of (7)
+        "wrench_cmd": 6,  # f'_ctrl of (20)
+        "wrench_applied": 6,  # rho f'_ctrl of (27)
+        "wrench_ext_est": 6,  # f_ext estimate (on the robot)
+        "wrench_true": 6,  # simulator contact wrench on the tool (on the robot)
+        "weights": n_bos,  # w_BO of (16)-(19)
+        "active_bo": 1,
+        "detector": 1,  # detector output (NaN for oracle / baseline)
+        "tank": 2,  # E_tank [J], valve rho
+        "q": 7,
+        "tau": 7,  # commanded joint torque [Nm]
+        "ref_position": 3,  # x_d of the current BO [m]
+    }
+
+
+@dataclass
+class _Slot:
+    """Run-time state of one BO of the sequence."""
+
+    bo: rc.BO
+    gains: UficGains
+    start_t: float = -1.0
+    ctx: BOContext | None = None
+    force_integral: F64 = field(default_factory=lambda: np.zeros(6))
+
+    def start(self, t_s: float, ctx: BOContext) -> None:
+        """The BO begins (becomes current, or the target of a blend)."""
+        self.start_t, self.ctx = t_s, ctx
+
+    def control(self, t_s: float, state: RobotState, dt_s: float) -> tuple[F64, F64]:
+        """This BO's reference and UFIC wrench f_ctrl,BO of (3) at ``t_s``; returns (f_ctrl, x_d)."""
+        assert self.ctx is not None  # invariant: start() ran first
+        ref = reference(self.bo, t_s - self.start_t, self.ctx)
+        out = ufic(state, ref, self.gains, self.force_integral, dt_s)
+        self.force_integral = out.force_integral
+        return out.wrench, ref.position
+
+
+def _metadata(
+    recipe: rc.Recipe,
+    recipe_text: str,
+    position: str,
+    method: str,
+    seed: int,
+    world: World,
+    goal: F64,
+    feature: F64,
+    setup: TrialSetup,
+) -> dict[str, str]:
+    return {
+        "process": recipe.name,
+        "position": position,
+        "method": method,
+        "seed": str(seed),
+        "code_version": code_version(),
+        "recipe_yaml": recipe_text,
+        "bo_labels": ",".join(bo.label for bo in recipe.bos),
+        "tool_mass_kg": repr(world.tool.mass_kg),
+        "goal_position_m": ",".join(repr(float(v)) for v in goal),
+        "true_feature_m": ",".join(repr(float(v)) for v in feature),
+        "friction": repr(setup.friction),
+        "dt_s": repr(recipe.simulation.dt_s),
+    }
+
+
+def run_trial(
+    recipe: rc.Recipe,
+    recipe_text: str,
+    position: str,
+    method: str,
+    seed: int,
+    log_path: Path,
+    progress: Progress | None = None,
+    policy: SwitchingPolicy | None = None,
+) -> TrialResult:
+    """Run one trial of ``recipe`` at ``position`` and log it to ``log_path``.
+
+    Args:
+        recipe: Validated recipe.
+        recipe_text: Its YAML text (stored in the log's metadata).
+        position: A, B or a training position of the recipe.
+        method: Switching method name (oracle, baseline).
+        seed: Seed of all per-trial randomness.
+        log_path: MCAP file to write.
+        progress: Called about every 0.1 simulated seconds with (t_s, current BO label).
+        policy: A ready policy instance (default: ``make_policy(method)``).
+    """
+    policy = policy or make_policy(method)
+    sim = recipe.simulation
+    dt = sim.dt_s
+    pose = recipe.positions.get(position)
+    setup = TrialSetup.draw(recipe, seed)
+    goal_position = np.asarray(pose.xyz_m, dtype=float)
+    goal_rotation = quat_to_matrix(pose.quaternion_wxyz())
+    true_feature = goal_position + np.asarray(setup.fixture_offset_m)
+
+    world = build_world(recipe.tool, recipe.fixture, true_feature, setup.friction, dt)
+    model, data, fixture = world.model, world.data, world.fixture
+    tool_mass = world.tool.mass_kg
+    dyn = PandaDynamics(world.urdf_xml)
+    observer = MomentumObserver(sim.observer_gain_1_s, dt)
+    noise = SensorNoise(sim.noise, np.random.default_rng([seed, 1]))
+    torque_limits = np.asarray(TORQUE_LIMITS_NM)
+    q_posture = np.asarray(setup.q_start)
+    data.qpos[:7] = q_posture
+    mujoco.mj_forward(model, data)
+
+    slots = [_Slot(bo, _gains(bo.gains)) for bo in recipe.bos]
+    n_bos = len(slots)
+    fields = log_fields(n_bos)
+    metadata = _metadata(
+        recipe, recipe_text, position, method, seed, world, goal_position, true_feature, setup
+    )
+    blend = recipe.blending
+    wrenches = np.zeros((n_bos, 6))
+    energy = tank_min = recipe.tank.initial_j
+    tau_applied = np.zeros(7)
+    current = 0
+    blend_start: float | None = None
+    pending_check: tuple[int, float] | None = None  # (BO index, switch time) awaiting its true event
+    bo_end_times: list[float] = []
+    n_steps = math.ceil((sum(s.bo.timeout_s for s in slots) + blend.duration_s * n_bos) / dt)
+    t = 0.0
+
+    def outcome(success: bool, reason: str, detail: str) -> _Outcome:
+        return _Outcome(success, reason, detail)
+
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with RunLogWriter(log_path, metadata, fields) as log:
+        try:
+            for k in range(n_steps):
+                t = k * dt
+                # --- sense: proprioception only ---------------------------------------------
+                q = data.qpos[:7].copy()
+                dq = data.qvel[:7].copy()
+                noise_tau, wrench_noise = noise.next()
+                tau_measured = tau_applied + noise_tau
+                # --- pinocchio terms of (1) and the torque-based f_ext estimate ------------------
+                terms = dyn.compute(q, dq)
+                tau_ext = observer.update(terms[0], terms[2], terms[3], dq, tau_measured)
+                state = dyn.snapshot(t, q, dq, tau_measured, terms, tau_ext, wrench_noise)
+                # --- ground truth: for judging the run, never seen by the controller -------------
+                wrench_true, normal_force = world.true_contact_wrench()
+                truth = fixture.flags(model, data, normal_force)
+                if not math.isfinite(float(q.sum()) + float(dq.sum())):
+                    raise outcome(False, "controller_fault", "NaN in the joint state")
+                if normal_force > sim.max_contact_force_n:
+                    raise outcome(
+                        False,
+                        "controller_fault",
+                        f"contact force {normal_force:.0f} N above the {sim.max_contact_force_n:.0f} N limit",
+                    )
+                # --- PQMs (7)-(9) ---------------------------------------------------------------
+                pqm = pqm_vector(state, goal_position, tool_mass)
+                # --- BO bookkeeping: start, timeout, late check of a detected end ------------------
+                slot = slots[current]
+                if slot.ctx is None:
+                    slot.start(t, BOContext(state.position, state.rotation, goal_position, goal_rotation))
+                    policy.bo_started(current, slot.bo)
+                    log.event(t, "bo_start", index=current, bo=slot.bo.label)
+                if t - slot.start_t > slot.bo.timeout_s:
+                    raise outcome(
+                        False,
+                        "bo_timeout",
+                        f"BO {current} ({slot.bo.label}) did not end within {slot.bo.timeout_s:g} s",
+                    )
+                if pending_check is not None:
+                    idx, t_switch = pending_check
+                    if true_end(slots[idx].bo, truth) is not False:
+                        pending_check = None
+                    elif t - t_switch > PREMATURE_GRACE_S:
+                        raise outcome(
+                            False,
+                            "premature_transition",
+                            f"BO {idx} ({slots[idx].bo.label}) ended at {t_switch:.3f} s, before its true end",
+                        )
+                # --- current BO: reference and UFIC wrench (3)-(5) ---------------------------------
+                wrenches[current], ref_position = slot.control(t, state, dt)
+                # --- switching: is the current BO done? --------------------------------------------
+                if blend_start is None:
+                    inp = SwitchInput(
+                        slot.bo,
+                        t - slot.start_t,
+                        state,
+                        pqm,
+                        goal_position,
+                        goal_rotation,
+                        ref_position,
+                        truth,
+                    )
+                    if policy.done(inp, slot.ctx.start_position):  # type: ignore[union-attr]
+                        bo_end_times.append(t)
+                        log.event(t, "bo_end", index=current, bo=slot.bo.label)
+                        if policy.name != "oracle" and true_end(slot.bo, truth) is False:
+                            pending_check = (current, t)
+                        if current == n_bos - 1:
+                            if pending_check is not None:
+                                raise outcome(
+                                    False,
+                                    "premature_transition",
+                                    f"last BO ({slot.bo.label}) ended before its true end",
+                                )
+                            if fixture.process_complete(truth):
+                                raise outcome(True, "success", "all BOs ended and the process is complete")
+                            raise outcome(
+                                False, "process_not_complete", "all BOs ended but the goal is not met"
+                            )
+                        nxt = slots[current + 1]
+                        nxt.start(t, BOContext(state.position, state.rotation, goal_position, goal_rotation))
+                        if policy.blends:
+                            blend_start = t
+                            log.event(t, "blend_start", src=current, dst=current + 1)
+                        else:  # hard switch: the next BO takes over at this very step
+                            wrenches[current] = 0.0
+                            current += 1
+                            slot = nxt
+                            policy.bo_started(current, slot.bo)
+                            log.event(t, "bo_start", index=current, bo=slot.bo.label)
+                            wrenches[current], ref_position = slot.control(t, state, dt)
+                # --- blending (14)-(20): the next BO runs alongside the current one ------------------
+                alpha = 0.0
+                if blend_start is not None:
+                    alpha = blend_alpha(
+                        normalised_blend_time(t, blend_start, blend.duration_s), blend.sharpness
+                    )
+                    wrenches[current + 1], _ = slots[current + 1].control(t, state, dt)
+                weights = blend_weights(n_bos, current, alpha)
+                wrench_cmd = blended_wrench(weights, wrenches)
+                # --- energy tank (25)-(27) ------------------------------------------------------------
+                rho = valve(energy)
+                if rho == 0.0:
+                    raise outcome(False, "tank_empty", "energy tank empty: valve closed, safety stop")
+                wrench_applied = rho * wrench_cmd
+                energy = tank_step(energy, state.twist, wrench_applied, dt, recipe.tank.cap_j).energy_j
+                tank_min = min(tank_min, energy)
+                # --- joint torques (6) and the physics step -------------------------------------------
+                tau = joint_torques(
+                    state, wrench_applied, q_posture, sim.nullspace_stiffness_nm_rad, torque_limits
+                )
+                if not math.isfinite(float(tau.sum())):
+                    raise outcome(False, "controller_fault", "NaN in the commanded torques")
+                log.step(
+                    t,
+                    np.concatenate(
+                        (
+                            pqm,
+                            wrench_cmd,
+                            wrench_applied,
+                            state.wrench_ext,
+                            wrench_true,
+                            weights,
+                            (current, policy.detector_output(), energy, rho),
+                            q,
+                            tau,
+                            ref_position,
+                        )
+                    ).astype(np.float32),
+                )
+                data.ctrl[:7] = tau
+                fixture.before_step(model, data)
+                mujoco.mj_step(model, data)
+                tau_applied = tau
+                if blend_start is not None and alpha >= 1.0:
+                    wrenches[current] = 0.0
+                    current += 1
+                    blend_start = None
+                    log.event(t, "blend_end", bo=slots[current].bo.label)
+                    policy.bo_started(current, slots[current].bo)
+                if progress is not None and k % 100 == 0:
+                    progress(t, slots[current].bo.label)
+            raise outcome(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
+        except _Outcome as end:
+            log.close(
+                "success" if end.success else "failure",
+                end.reason,
+                detail=end.detail,
+                duration_s=t,
+                tank_min_j=float(tank_min),
+            )
+            return TrialResult(
+                process=recipe.name,
+                position=position,
+                method=method,
+                seed=seed,
+                success=end.success,
+                reason=end.reason,
+                detail=end.detail,
+                duration_s=t,
+                completion_time_s=t if end.success else None,
+                tank_min_j=float(tank_min),
+                log=str(log_path),
+                bo_end_times_s=bo_end_times,
+            )

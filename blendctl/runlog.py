@@ -1,0 +1,616 @@
+"""Per-trial run logs of the 1 kHz control loop, stored as MCAP.
+
+One trial is one MCAP file holding:
+
+* ``/step``: one message per control step, a Foxglove-native ROS 2 message
+  (schema encoding ``ros2msg``, message encoding ``cdr``) of schema
+  ``blendctl_msgs/msg/Step``. Every field is a fixed-size ``float32`` array, so the CDR
+  payload is the 4-byte little-endian encapsulation header ``00 01 00 00`` followed by the
+  values, contiguous, in field order. The field layout is the schema's message definition
+  (one ``float32[n] name`` line per field); the reader takes it from the file.
+* ``/events``: JSON messages ``{"t_s": ..., "kind": ..., ...}`` (schema encoding
+  ``jsonschema``, message encoding ``json``). The last event of a closed log is the outcome,
+  of kind ``success``, ``failure``, ``interrupted`` or ``error``, with a ``reason``.
+* a Metadata record named ``blendctl`` (string to string map) describing the trial.
+
+Log times are nanoseconds of simulated time, ``round(t_s * 1e9)``.
+
+:class:`RunLogWriter` is cheap enough to call inside the control loop (rows are buffered in a
+preallocated array and handed to MCAP in blocks); :func:`read_run` loads a log back into numpy
+arrays; :func:`summarize` gives the plain-data overview ``blendctl inspect`` prints.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Self
+
+import numpy as np
+from mcap.exceptions import EndOfFile
+from mcap.records import Channel, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from blendctl.errors import LogError
+
+STEP_TOPIC = "/step"
+"""Topic of the per-step messages."""
+
+EVENTS_TOPIC = "/events"
+"""Topic of the JSON event messages."""
+
+STEP_SCHEMA_NAME = "blendctl_msgs/msg/Step"
+"""ROS 2 type name of the step message."""
+
+EVENT_SCHEMA_NAME = "blendctl_msgs/Event"
+"""Name of the JSON schema of the event messages."""
+
+METADATA_NAME = "blendctl"
+"""Name of the MCAP Metadata record holding the trial metadata."""
+
+OUTCOMES = ("success", "failure", "interrupted", "error")
+"""Event kinds that end a run; :meth:`RunLogWriter.close` writes exactly one of them."""
+
+CDR_HEADER = b"\x00\x01\x00\x00"
+"""CDR encapsulation header: plain CDR, little endian, no options."""
+
+DEFAULT_FLUSH_ROWS = 200
+"""Step rows buffered before they are handed to MCAP (0.2 s of a 1 kHz loop)."""
+
+CHUNK_SIZE_BYTES = 1024 * 1024
+"""Target size of an MCAP chunk before zstd compression, bytes."""
+
+MAX_TIME_S = 1e9
+"""Upper bound on log times, seconds (MCAP log times are uint64 nanoseconds)."""
+
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+_FIELD_NAME_RE = re.compile(r"^[a-z](?:[a-z0-9]|_(?!_))*(?<!_)$")
+_MSGDEF_LINE_RE = re.compile(r"^float32\[(\d+)\]\s+([A-Za-z_][A-Za-z0-9_]*)$")
+_EVENT_JSON_SCHEMA = json.dumps(
+    {
+        "title": EVENT_SCHEMA_NAME,
+        "description": "A blendctl run event; t_s is simulated time in seconds.",
+        "type": "object",
+        "properties": {"t_s": {"type": "number"}, "kind": {"type": "string"}},
+        "required": ["t_s", "kind"],
+        "additionalProperties": True,
+    }
+).encode()
+
+
+def json_safe(value: Any) -> Any:
+    """Return ``value`` as plain JSON data.
+
+    numpy scalars and arrays become Python numbers and (nested) lists, tuples and sets become
+    lists, mapping keys become strings, NaN and +/-inf become ``None`` (JSON ``null``), and
+    :class:`~pathlib.Path` becomes a string. Anything else is logged as its ``repr`` rather
+    than failing the run that logs it.
+    """
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    if isinstance(value, float):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, np.generic):
+        return json_safe(value.item())
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, set, frozenset)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    return repr(value)
+
+
+def _time_ns(t_s: float, what: str) -> int:
+    """Convert a simulated time in seconds to an MCAP log time in nanoseconds."""
+    t = float(t_s)
+    if not 0.0 <= t < MAX_TIME_S:
+        raise ValueError(f"{what}: time must be finite and in [0, {MAX_TIME_S:g}) s, got {t!r}")
+    return round(t * 1e9)
+
+
+def step_msgdef(fields: Mapping[str, int]) -> str:
+    """ROS 2 message definition of the step message: one ``float32[n] name`` line per field."""
+    return "".join(f"float32[{n}] {name}\n" for name, n in fields.items())
+
+
+class RunLogWriter:
+    """Write one trial's run log to an MCAP file.
+
+    Args:
+        path: Output file; its parent directory is created. An existing file is replaced.
+        metadata: Trial description, string to string, stored as the ``blendctl`` Metadata
+            record.
+        fields: Step field name to length (number of float32 values), in row order, e.g.
+            ``{"pqm": 32, "wrench_cmd": 6, "q": 7}``. Names must be ROS 2 field names
+            (lower case letters, digits, single underscores, starting with a letter).
+        flush_rows: Step rows buffered before they are written to MCAP.
+
+    Use as a context manager so an exception still leaves a valid, closed file::
+
+        with RunLogWriter(path, meta, {"q": 7, "wrench_cmd": 6}) as log:
+            for k in range(n):
+                log.step(k * 1e-3, row)
+            log.close("success", "all BOs done")
+
+    Raises:
+        ValueError: ``fields`` is empty or has an invalid name or length.
+        TypeError: a metadata key or value is not a string.
+        OSError: the file cannot be created.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        metadata: dict[str, str],
+        fields: dict[str, int],
+        flush_rows: int = DEFAULT_FLUSH_ROWS,
+    ) -> None:
+        if not fields:
+            raise ValueError("run log needs at least one step field")
+        for name, n in fields.items():
+            if not isinstance(name, str) or not _FIELD_NAME_RE.match(name):
+                raise ValueError(
+                    f"step field name {name!r} is not a ROS 2 field name "
+                    "(lower case letters, digits, single underscores, starting with a letter)"
+                )
+            if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+                raise ValueError(f"step field {name!r}: length must be an int >= 1, got {n!r}")
+        for key, val in metadata.items():
+            if not isinstance(key, str) or not isinstance(val, str):
+                raise TypeError(f"run log metadata must map str to str, got {key!r}: {val!r}")
+        if int(flush_rows) < 1:
+            raise ValueError(f"flush_rows must be >= 1, got {flush_rows!r}")
+
+        self.path = Path(path)
+        self.fields: dict[str, int] = {name: int(n) for name, n in fields.items()}
+        self.width = sum(self.fields.values())
+        """Values per step row (sum of the field lengths)."""
+        self._row_shape = (self.width,)
+        self._cap = int(flush_rows)
+        self._rows = np.empty((self._cap, self.width), dtype=np.float32)
+        self._times_s = np.empty(self._cap, dtype=np.float64)
+        self._packed = np.empty((self._cap, 4 + 4 * self.width), dtype=np.uint8)
+        self._packed[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
+        self._n = 0
+        self._n_steps = 0
+        self._last_t_s = 0.0
+        self._closed = False
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        try:
+            self._writer = Writer(self._file, chunk_size=CHUNK_SIZE_BYTES, compression=CompressionType.ZSTD)
+            self._writer.start(profile="", library="blendctl.runlog")
+            self._writer.add_metadata(METADATA_NAME, dict(metadata))
+            step_schema = self._writer.register_schema(
+                STEP_SCHEMA_NAME, "ros2msg", step_msgdef(self.fields).encode()
+            )
+            self._step_channel = self._writer.register_channel(STEP_TOPIC, "cdr", step_schema)
+            event_schema = self._writer.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _EVENT_JSON_SCHEMA)
+            self._event_channel = self._writer.register_channel(EVENTS_TOPIC, "json", event_schema)
+        except BaseException:
+            self._closed = True
+            self._file.close()
+            raise
+
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has finished the file."""
+        return self._closed
+
+    @property
+    def n_steps(self) -> int:
+        """Step rows logged so far (buffered ones included)."""
+        return self._n_steps + self._n
+
+    def step(self, t_s: float, row: np.ndarray) -> None:
+        """Log one control step.
+
+        Args:
+            t_s: Simulated time of the step, seconds (>= 0).
+            row: 1-D array of ``width`` values, the fields concatenated in order; cast to
+                float32. Copied, so the caller may reuse it.
+
+        Raises:
+            ValueError: ``row`` has the wrong shape, or ``t_s`` is negative or not finite.
+            RuntimeError: the writer is closed.
+        """
+        # One branch on the hot path; NaN fails the chained comparison too.
+        if self._closed or row.shape != self._row_shape or not 0.0 <= t_s < MAX_TIME_S:
+            self._reject_step(t_s, row)
+        n = self._n
+        self._rows[n] = row
+        self._times_s[n] = t_s
+        n += 1
+        self._n = n
+        if n == self._cap:
+            self._flush_steps()
+
+    def _reject_step(self, t_s: float, row: np.ndarray) -> None:
+        """Raise the error for a step() call that failed the hot-path check."""
+        if self._closed:
+            raise RuntimeError(f"{self.path}: step() on a closed run log")
+        if row.shape != self._row_shape:
+            raise ValueError(f"step row must have shape {self._row_shape}, got {row.shape}")
+        raise ValueError(f"step time must be finite and in [0, {MAX_TIME_S:g}) s, got {t_s!r}")
+
+    def _flush_steps(self) -> None:
+        """Hand the buffered step rows to MCAP, one CDR message each."""
+        n = self._n
+        if n == 0:
+            return
+        times_s = self._times_s[:n]
+        log_ns = np.rint(times_s * 1e9).astype(np.int64).tolist()
+        size = 4 + 4 * self.width
+        packed = self._packed[:n]
+        packed[:, 4:] = self._rows[:n].astype("<f4", copy=False).view(np.uint8)
+        blob = packed.tobytes()
+        add = self._writer.add_message
+        channel = self._step_channel
+        seq0 = self._n_steps
+        for i, t_ns in enumerate(log_ns):
+            start = i * size
+            add(channel, t_ns, blob[start : start + size], t_ns, (seq0 + i) & 0xFFFFFFFF)
+        self._n_steps += n
+        self._last_t_s = max(self._last_t_s, float(times_s.max()))
+        self._n = 0
+
+    def event(self, t_s: float, kind: str, **data: Any) -> None:
+        """Log an event ``{"t_s": t_s, "kind": kind, **data}`` on ``/events``.
+
+        Pending step rows are written first, so steps and events stay in time order. Values are
+        made JSON-safe with :func:`json_safe` (numpy to lists and numbers, NaN/inf to null).
+
+        Args:
+            t_s: Simulated time of the event, seconds (>= 0).
+            kind: What happened, e.g. ``"bo_start"``, ``"contact"``.
+            **data: Further JSON-able payload.
+
+        Raises:
+            ValueError: ``t_s`` is negative or not finite.
+            RuntimeError: the writer is closed.
+        """
+        if self._closed:
+            raise RuntimeError(f"{self.path}: event() on a closed run log")
+        self._write_event(t_s, kind, data)
+
+    def _write_event(self, t_s: float, kind: str, data: Mapping[str, Any]) -> None:
+        """Flush pending steps, then write one event message."""
+        t_ns = _time_ns(t_s, f"event {kind!r}")
+        self._flush_steps()
+        payload = {"t_s": float(t_s), "kind": str(kind), **json_safe(dict(data))}
+        payload["t_s"], payload["kind"] = float(t_s), str(kind)  # data cannot override them
+        raw = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+        self._writer.add_message(self._event_channel, t_ns, raw, t_ns)
+        self._last_t_s = max(self._last_t_s, float(t_s))
+
+    def close(self, outcome: str, reason: str, *, t_s: float | None = None, **data: Any) -> None:
+        """Write the outcome event and finish the file (summary and footer). Idempotent.
+
+        Args:
+            outcome: One of :data:`OUTCOMES`.
+            reason: One line on why the run ended so.
+            t_s: Time of the outcome event, seconds; defaults to the latest time logged.
+            **data: Further payload of the outcome event.
+
+        Raises:
+            ValueError: ``outcome`` is not one of :data:`OUTCOMES` (nothing is written then).
+        """
+        if self._closed:
+            return
+        if outcome not in OUTCOMES:
+            raise ValueError(f"outcome must be one of {OUTCOMES}, got {outcome!r}")
+        if t_s is not None:
+            _time_ns(t_s, f"close({outcome!r})")
+        try:
+            self._flush_steps()  # first, so that the default time is the latest step's
+            when = self._last_t_s if t_s is None else t_s
+            self._write_event(when, outcome, {"reason": str(reason), **data})
+            self._writer.finish()
+        finally:
+            self._closed = True
+            self._file.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._closed:
+            return
+        if exc is None:
+            self.close("error", "writer closed without an outcome")
+        elif isinstance(exc, KeyboardInterrupt):
+            self.close("interrupted", "KeyboardInterrupt")
+        else:
+            self.close("error", repr(exc))
+
+
+@dataclass(frozen=True)
+class RunLog:
+    """One trial's run log, loaded.
+
+    Attributes:
+        metadata: The ``blendctl`` Metadata record (empty if the file has none).
+        events: Event payloads in log order, each with at least ``t_s`` and ``kind``.
+        t_s: (N,) float64 step times, seconds.
+        fields: Field name to (N, n) float32 array of that field's values per step.
+        field_names: Field names in row order (the schema's order).
+        path: File it was read from.
+        truncated: The file had no valid end (the writer never closed it); only the complete
+            chunks before the damage were read.
+    """
+
+    metadata: dict[str, str]
+    events: list[dict[str, Any]]
+    t_s: np.ndarray
+    fields: dict[str, np.ndarray]
+    field_names: tuple[str, ...]
+    path: Path | None = None
+    truncated: bool = False
+
+    @property
+    def n_steps(self) -> int:
+        """Number of step records."""
+        return int(self.t_s.shape[0])
+
+    @property
+    def outcome(self) -> dict[str, Any] | None:
+        """The last event if it is an outcome (kind in :data:`OUTCOMES`), else ``None``."""
+        if self.events and self.events[-1].get("kind") in OUTCOMES:
+            return self.events[-1]
+        return None
+
+    def row(self, i: int) -> np.ndarray:
+        """Step ``i`` as one concatenated float32 row, as it was passed to ``step()``."""
+        return np.concatenate([self.fields[name][i] for name in self.field_names])
+
+
+def parse_step_msgdef(text: str) -> dict[str, int]:
+    """Field layout of a ``blendctl_msgs/msg/Step`` message definition.
+
+    Args:
+        text: The ``ros2msg`` schema text, one ``float32[n] name`` line per field; blank
+            lines and ``#`` comments are ignored.
+
+    Returns:
+        Field name to length, in definition order.
+
+    Raises:
+        ValueError: a line is not a fixed-size float32 array field, or a name repeats.
+    """
+    layout: dict[str, int] = {}
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        m = _MSGDEF_LINE_RE.match(line)
+        if m is None:
+            raise ValueError(f"msgdef line {lineno}: expected 'float32[n] name', got {raw.strip()!r}")
+        n, name = int(m.group(1)), m.group(2)
+        if n < 1 or name in layout:
+            raise ValueError(f"msgdef line {lineno}: bad or repeated field {raw.strip()!r}")
+        layout[name] = n
+    if not layout:
+        raise ValueError("msgdef has no fields")
+    return layout
+
+
+def read_run(path: str | Path, *, allow_truncated: bool = False) -> RunLog:
+    """Load a run log written by :class:`RunLogWriter`.
+
+    Args:
+        path: The MCAP file.
+        allow_truncated: Return what is readable from a file without a valid end (a crashed
+            or killed run) with ``truncated=True``, instead of raising.
+
+    Returns:
+        The log; files written and closed by :class:`RunLogWriter` read back exactly.
+
+    Raises:
+        LogError: the file is missing or unreadable, not MCAP, truncated or corrupt (unless
+            ``allow_truncated``), has no ``blendctl_msgs/msg/Step`` channel on ``/step``, or
+            holds a malformed step or event message.
+    """
+    p = Path(path)
+    try:
+        fh = open(p, "rb")  # noqa: SIM115 - closed below
+    except FileNotFoundError:
+        raise LogError(f"{p}: run log not found") from None
+    except IsADirectoryError:
+        raise LogError(f"{p}: is a directory, not a run log") from None
+    except OSError as e:
+        raise LogError(f"{p}: cannot open run log ({e.strerror or e})") from None
+    with fh:
+        return _read_stream(p, fh, allow_truncated)
+
+
+def _read_stream(p: Path, fh: IO[bytes], allow_truncated: bool) -> RunLog:
+    """Body of :func:`read_run` on an open binary file."""
+    try:
+        magic = fh.read(len(_MCAP_MAGIC))
+        size_bytes = fh.seek(0, 2)
+        fh.seek(0)
+    except OSError as e:
+        raise LogError(f"{p}: cannot read run log ({e.strerror or e})") from None
+    if not magic:
+        raise LogError(f"{p}: empty file, not an MCAP run log")
+    if magic != _MCAP_MAGIC:
+        raise LogError(f"{p}: not an MCAP file (bad magic bytes)")
+
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    metadata: dict[str, str] | None = None
+    messages: list[Message] = []
+    footer_seen = False
+    damage: str | None = None
+    reader = StreamReader(fh, validate_crcs=True, record_size_limit=size_bytes)
+    try:
+        for record in reader.records:
+            if isinstance(record, Message):
+                messages.append(record)
+            elif isinstance(record, Schema):
+                schemas[record.id] = record
+            elif isinstance(record, Channel):
+                channels[record.id] = record
+            elif isinstance(record, Metadata):
+                if record.name == METADATA_NAME and metadata is None:
+                    metadata = dict(record.metadata)
+            elif isinstance(record, Footer):
+                footer_seen = True
+    except Exception as e:  # mcap, struct, zstd, unicode...: all mean the bytes are damaged
+        if isinstance(e, (EndOfFile, struct.error)):
+            damage = f"file ends mid-record after {size_bytes} bytes"
+        else:
+            damage = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+    truncated = damage is not None
+
+    step_channel = _find_step_channel(p, schemas, channels, damage)
+    layout = _parse_layout(p, schemas[step_channel.schema_id])
+    event_ids = {c.id for c in channels.values() if c.topic == EVENTS_TOPIC and c.message_encoding == "json"}
+
+    step_times: list[int] = []
+    payloads: list[bytes] = []
+    events: list[dict[str, Any]] = []
+    for msg in messages:
+        if msg.channel_id == step_channel.id:
+            step_times.append(msg.log_time)
+            payloads.append(msg.data)
+        elif msg.channel_id in event_ids:
+            events.append(_decode_event(p, msg))
+
+    if truncated and not allow_truncated:
+        where = "after the footer" if footer_seen else "no valid end"
+        raise LogError(
+            f"{p}: truncated or corrupt MCAP ({where}; {damage}); {len(payloads)} steps and "
+            f"{len(events)} events are readable, read with allow_truncated=True to recover them"
+        )
+
+    t_s, fields = _decode_steps(p, layout, step_times, payloads)
+    return RunLog(
+        metadata=metadata if metadata is not None else {},
+        events=events,
+        t_s=t_s,
+        fields=fields,
+        field_names=tuple(layout),
+        path=p,
+        truncated=truncated,
+    )
+
+
+def _find_step_channel(
+    p: Path, schemas: dict[int, Schema], channels: dict[int, Channel], damage: str | None
+) -> Channel:
+    """The ``/step`` channel whose schema is the blendctl Step message.
+
+    ``damage`` describes where reading the file stopped early, ``None`` if it read to the end.
+    """
+    found = [
+        c
+        for c in channels.values()
+        if c.topic == STEP_TOPIC
+        and c.message_encoding == "cdr"
+        and c.schema_id in schemas
+        and schemas[c.schema_id].name == STEP_SCHEMA_NAME
+        and schemas[c.schema_id].encoding == "ros2msg"
+    ]
+    if not found:
+        if damage is not None:
+            raise LogError(f"{p}: truncated or corrupt MCAP before the {STEP_SCHEMA_NAME} schema ({damage})")
+        raise LogError(
+            f"{p}: not a blendctl run log (no {STEP_TOPIC!r} channel of ROS 2 schema {STEP_SCHEMA_NAME})"
+        )
+    if len(found) > 1:
+        raise LogError(f"{p}: {len(found)} {STEP_TOPIC!r} channels of {STEP_SCHEMA_NAME}, expected one")
+    return found[0]
+
+
+def _parse_layout(p: Path, schema: Schema) -> dict[str, int]:
+    """Field layout from the Step schema record of file ``p``, as a :class:`LogError` if bad."""
+    try:
+        return parse_step_msgdef(schema.data.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as e:
+        raise LogError(f"{p}: unsupported {STEP_SCHEMA_NAME} schema: {e}") from None
+
+
+def _decode_event(p: Path, msg: Message) -> dict[str, Any]:
+    """One ``/events`` JSON payload, checked to be an object with ``t_s`` and ``kind``."""
+    try:
+        ev = json.loads(msg.data)
+    except (UnicodeDecodeError, ValueError) as e:
+        raise LogError(f"{p}: malformed event at log time {msg.log_time} ns: {e}") from None
+    if not isinstance(ev, dict) or "kind" not in ev or "t_s" not in ev:
+        raise LogError(f"{p}: event at log time {msg.log_time} ns lacks 't_s' or 'kind'")
+    return ev
+
+
+def _decode_steps(
+    p: Path, layout: dict[str, int], step_times: list[int], payloads: list[bytes]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Stack the CDR step payloads into per-field (N, n) float32 arrays and (N,) times, s."""
+    width = sum(layout.values())
+    size = 4 + 4 * width
+    n = len(payloads)
+    bad = next((i for i, d in enumerate(payloads) if len(d) != size), None)
+    if bad is not None:
+        raise LogError(
+            f"{p}: step {bad} has {len(payloads[bad])} bytes, the schema needs {size} "
+            f"(CDR header + {width} float32)"
+        )
+    packed = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(n, size)
+    if n and not np.array_equal(packed[:, :4], np.broadcast_to(np.frombuffer(CDR_HEADER, np.uint8), (n, 4))):
+        raise LogError(f"{p}: step payload without the little-endian CDR header 00 01 00 00")
+    values = np.ascontiguousarray(packed[:, 4:]).view("<f4").astype(np.float32, copy=False)
+    fields: dict[str, np.ndarray] = {}
+    col = 0
+    for name, k in layout.items():
+        fields[name] = values[:, col : col + k].copy()
+        col += k
+    t_s = np.asarray(step_times, dtype=np.int64).astype(np.float64) / 1e9
+    return t_s, fields
+
+
+def summarize(run: RunLog) -> dict[str, Any]:
+    """Plain-data (JSON-able) overview of a run, for ``blendctl inspect``.
+
+    Returns:
+        ``path``, ``n_steps``, ``t_start_s``, ``t_end_s``, ``duration_s`` (last minus first
+        step time, seconds; 0 without steps), ``fields`` (name to length, in order),
+        ``outcome`` and ``reason`` (``None`` without an outcome event), ``n_events``,
+        ``events`` (``{"kind", "t_s"}`` each), ``metadata_keys`` and ``truncated``.
+    """
+    n = run.n_steps
+    t0 = float(run.t_s[0]) if n else None
+    t1 = float(run.t_s[-1]) if n else None
+    out = run.outcome
+    sizes = {name: int(run.fields[name].shape[1]) for name in run.field_names}
+    return {
+        "path": str(run.path) if run.path is not None else None,
+        "n_steps": n,
+        "t_start_s": t0,
+        "t_end_s": t1,
+        "duration_s": (t1 - t0) if t0 is not None and t1 is not None else 0.0,
+        "fields": sizes,
+        "outcome": out["kind"] if out else None,
+        "reason": out.get("reason") if out else None,
+        "n_events": len(run.events),
+        "events": [{"kind": ev.get("kind"), "t_s": ev.get("t_s")} for ev in run.events],
+        "metadata_keys": list(run.metadata),
+        "truncated": run.truncated,
+    }

@@ -1,0 +1,1 @@
+"""The MuJoCo world: robot, tools, fixtures and ground truth. Knows nothing of control."""

@@ -1,0 +1,131 @@
+"""Scene builder: Panda + tool + table + fixture compiled into one MuJoCo model.
+
+Options set explicitly (the URDF import would give Euler, pyramidal cones and 2 ms):
+dt from the recipe (1 ms), ``implicitfast`` integration, elliptic friction cones, armature
+and joint damping 0 in both MuJoCo and pinocchio. Robot link geoms do not collide (the
+workspace keeps the arm clear of the table); only the tool collides, with the table and
+the fixture. Inertia comes from the URDF alone (``inertiafromgeom=false``), so the tool's
+collision geoms add no mass and the two dynamics models stay identical.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from blendctl.sim.fixtures import make_fixture
+from blendctl.sim.fixtures.base import FIXTURE_GROUP, Fixture
+from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME, TORQUE_LIMITS_NM, panda_urdf_with_tool
+from blendctl.sim.tools import TOOLS, Tool
+from blendctl.state import F64
+
+TOOL_GROUP = 1
+CONTACT_SOLREF = (0.004, 1.0)  # stiffer than MuJoCo's default 0.02: ~10 um penetration (SPEC.md)
+
+
+@dataclass
+class World:
+    """A compiled scene and the handles the executor and the ground truth need."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    urdf_xml: str
+    tool: Tool
+    fixture: Fixture
+    tip_body_id: int
+    tool_geom_ids: frozenset[int]
+    fixture_geom_ids: frozenset[int]
+
+    def true_contact_wrench(self) -> tuple[F64, float]:
+        """Wrench of all contacts on the tool, acting on the robot, at the tool tip (base frame).
+
+        Returns:
+            ((6,) [N, Nm] force and moment about the tip point, normal force on the fixture [N]).
+        """
+        model, data = self.model, self.data
+        tip = data.xpos[self.tip_body_id]
+        wrench = np.zeros(6)
+        normal_fixture = 0.0
+        local = np.zeros(6)
+        for i in range(data.ncon):
+            con = data.contact[i]
+            g1, g2 = int(con.geom1), int(con.geom2)
+            if g1 in self.tool_geom_ids:
+                sign = -1.0  # the contact force acts on geom2 along +normal: geom1 gets the opposite
+            elif g2 in self.tool_geom_ids:
+                sign = 1.0
+            else:
+                continue
+            mujoco.mj_contactForce(model, data, i, local)
+            frame = con.frame.reshape(3, 3)
+            force = sign * (frame.T @ local[:3])
+            wrench[:3] += force
+            wrench[3:] += np.cross(con.pos - tip, force)
+            if (g1 if sign > 0 else g2) in self.fixture_geom_ids:
+                normal_fixture += local[0]
+        return wrench, normal_fixture
+
+
+def _add_tool_geoms(spec: mujoco.MjSpec, tool: Tool, friction: float) -> None:
+    body = spec.body(TIP_FRAME)
+    for i, g in enumerate(tool.geoms):
+        geom = body.add_geom()
+        geom.name = f"tool_{i}"
+        geom.type = mujoco.mjtGeom.mjGEOM_BOX if g.shape == "box" else mujoco.mjtGeom.mjGEOM_CYLINDER
+        geom.size = np.array(g.size_m)
+        geom.pos = np.array(g.center_in_tip_m)
+        geom.friction = np.array([friction, 0.005, 0.0001])
+        geom.solref = np.array(CONTACT_SOLREF)
+        geom.group = TOOL_GROUP
+        geom.rgba = np.array([0.8, 0.5, 0.2, 1.0])
+
+
+def build_world(tool_name: str, fixture_name: str, feature_xyz: F64, friction: float, dt_s: float) -> World:
+    """Compile the scene with the fixture's feature at ``feature_xyz`` (its true position)."""
+    tool = TOOLS[tool_name]
+    urdf = panda_urdf_with_tool(tool)
+    spec = mujoco.MjSpec.from_string(urdf)
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.option.timestep = dt_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    for joint in spec.joints:
+        joint.armature = 0.0
+        joint.damping = np.zeros_like(joint.damping)
+        joint.frictionloss = 0.0
+    for geom in spec.geoms:  # robot links: no collisions
+        geom.contype = 0
+        geom.conaffinity = 0
+    for name, limit in zip(JOINT_NAMES, TORQUE_LIMITS_NM, strict=True):
+        act = spec.add_actuator()
+        act.name = f"motor_{name}"
+        act.target = name
+        act.trntype = mujoco.mjtTrn.mjTRN_JOINT
+        act.set_to_motor()
+        act.ctrllimited = 1
+        act.ctrlrange = np.array([-limit, limit])
+    table = spec.worldbody.add_geom()
+    table.name = "table"
+    table.type = mujoco.mjtGeom.mjGEOM_BOX
+    table.size = np.array([0.8, 0.8, 0.02])
+    table.pos = np.array([0.3, 0.0, -0.02])
+    table.group = FIXTURE_GROUP
+    _add_tool_geoms(spec, tool, friction)
+    fixture = make_fixture(fixture_name)
+    fixture.add_to(spec, np.asarray(feature_xyz, dtype=float), friction, CONTACT_SOLREF)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    fixture.bind(model)
+    groups = model.geom_group
+    return World(
+        model=model,
+        data=data,
+        urdf_xml=urdf,
+        tool=tool,
+        fixture=fixture,
+        tip_body_id=model.body(TIP_FRAME).id,
+        tool_geom_ids=frozenset(int(i) for i in np.flatnonzero(groups == TOOL_GROUP)),
+        fixture_geom_ids=frozenset(int(i) for i in np.flatnonzero(groups == FIXTURE_GROUP)),
+    )

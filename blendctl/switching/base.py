@@ -1,0 +1,78 @@
+"""The interface between the executor and a switching policy."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from blendctl import recipe as rc
+from blendctl.control.poses import orientation_error
+from blendctl.state import F64, RobotState
+
+
+@dataclass(frozen=True, slots=True)
+class SwitchInput:
+    """Everything a policy may look at for the current BO at one step."""
+
+    bo: rc.BO
+    """The current BO."""
+    t_in_bo_s: float
+    """Time since the BO started [s]."""
+    state: RobotState
+    """Proprioceptive snapshot."""
+    pqm: F64
+    """s_t of (7) (32,)."""
+    goal_position: F64
+    """Believed execution position (3,) [m]."""
+    goal_rotation: F64
+    """Tool orientation at the execution position (3, 3)."""
+    target_position: F64
+    """The BO's own reference position at this instant (3,) [m]."""
+    truth: dict[str, bool]
+    """Ground-truth fixture flags: for the oracle and for judging transitions, never for control."""
+
+
+def condition_met(
+    cond: rc.PoseReached | rc.RisenAbove | rc.Settled, inp: SwitchInput, final_target: F64
+) -> bool:
+    """Evaluate a recipe condition from proprioception (BOs without a Table II model)."""
+    state = inp.state
+    speed = float(np.linalg.norm(state.twist[:3]))
+    if isinstance(cond, rc.PoseReached):
+        return (
+            float(np.linalg.norm(state.position - final_target)) < cond.tolerance_m
+            and float(np.linalg.norm(orientation_error(inp.goal_rotation, state.rotation)))
+            < cond.tolerance_rad
+            and speed < cond.max_speed_m_s
+        )
+    if isinstance(cond, rc.RisenAbove):
+        return float(state.position[2] - inp.goal_position[2]) > cond.height_m
+    return inp.t_in_bo_s >= cond.duration_s and speed < cond.max_speed_m_s
+
+
+def bo_final_target(bo: rc.BO, goal_position: F64, start_position: F64) -> F64:
+    """Where a BO's reference ends up (used by the pose-reached condition)."""
+    if isinstance(bo, rc.MoveToPose):
+        return goal_position + np.asarray(bo.offset_m)
+    return start_position
+
+
+class SwitchingPolicy(ABC):
+    """Decides, once per control step, whether the current BO is done."""
+
+    name: str
+    blends: bool = True
+    """Whether transitions are blended (14)-(19); the baseline switches hard."""
+
+    def bo_started(self, index: int, bo: rc.BO) -> None:  # noqa: B027 - optional hook
+        """A new BO became current (reset per-BO state such as moving averages)."""
+
+    @abstractmethod
+    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+        """Whether the current BO is done at this step."""
+
+    def detector_output(self) -> float:
+        """Latest detector output for the log (NaN when the policy has none)."""
+        return float("nan")

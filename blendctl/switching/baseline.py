@@ -1,0 +1,35 @@
+"""The paper's baseline (Sec. III.B.4): position thresholds, hard switch, no blending."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from blendctl import recipe as rc
+from blendctl.state import F64
+from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target, condition_met
+
+_AXES = {"x": [0], "y": [1], "z": [2], "xy": [0, 1], "xyz": [0, 1, 2]}
+
+
+def threshold_crossed(th: rc.PositionThreshold, position: F64, origin: F64) -> bool:
+    """Whether the tool tip has crossed the position threshold ``th``."""
+    rel = (position - origin)[_AXES[th.axis]]
+    value = float(rel[0]) if len(rel) == 1 else float(np.linalg.norm(rel))
+    return value < th.value_m if th.op == "below" else value > th.value_m
+
+
+class BaselinePolicy(SwitchingPolicy):
+    """Switch when the BO's position threshold is crossed; recipe condition for BOs without one."""
+
+    name = "baseline"
+    blends = False
+
+    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+        """Position threshold of the recipe, else the recipe condition."""
+        target = bo_final_target(inp.bo, inp.goal_position, start_position)
+        th = inp.bo.termination.baseline
+        if th is not None:
+            origin = inp.goal_position if th.relative_to == "position" else target
+            return threshold_crossed(th, inp.state.position, origin)
+        cond = inp.bo.termination.condition
+        return cond is not None and condition_met(cond, inp, target)

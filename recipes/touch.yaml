@@ -1,0 +1,45 @@
+# touch: the shortest real process. Move above the execution position, then establish
+# contact with the plate's surface under unified force-impedance control (Table I BO1, BO2).
+name: touch
+description: Move to a pose above the plate, then establish contact with its surface.
+tool: peg_6mm
+fixture: plate
+positions:
+  # Paper Sec. III.B: x_A, x_B = position [m] + vector part of the tool-down quaternion.
+  A: [0.465, -0.156, 0.094, 0.962, -0.275, -0.002]
+  B: [0.381, 0.192, 0.025, 0.955, -0.297, -0.003]
+  training:
+    T1: [0.52, 0.00, 0.06, 0.962, -0.275, -0.002]
+    T2: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
+    T3: [0.36, -0.10, 0.08, 0.960, -0.280, -0.002]
+bos:
+  - kind: move_to_pose
+    gains:  # Table I, BO1
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    offset_m: [0.0, 0.0, 0.03]   # 3 cm above the surface
+    duration_s: 3.0
+    termination:
+      condition: {kind: pose_reached, tolerance_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.01}
+      baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.002}
+    timeout_s: 6.0
+  - kind: establish_contact
+    gains:  # Table I, BO2
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    approach_speed_m_s: 0.02
+    max_travel_m: 0.05
+    termination:
+      learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: 0.0005}
+    timeout_s: 5.0
+blending: {duration_s: 0.5, sharpness: 10.0}
+tank: {initial_j: 1.0, cap_j: null}
+simulation:
+  dt_s: 0.001
+  noise: {joint_torque_nm: 0.02, wrench_force_n: 0.1, wrench_torque_nm: 0.01}
+  randomisation: {fixture_offset_m: 0.0, friction: [0.8, 1.0], start_joint_spread_rad: 0.02}

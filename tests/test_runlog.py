@@ -1,0 +1,299 @@
+"""Tests of blendctl.runlog: MCAP run logs written by RunLogWriter and read by read_run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+
+from blendctl.errors import LogError
+from blendctl.runlog import (
+    CDR_HEADER,
+    STEP_SCHEMA_NAME,
+    RunLog,
+    RunLogWriter,
+    json_safe,
+    parse_step_msgdef,
+    read_run,
+    summarize,
+)
+
+FIELDS = {"pqm": 4, "wrench_cmd": 6, "q": 3}
+WIDTH = sum(FIELDS.values())
+META = {"recipe": "plug_a.yaml", "seed": "7", "position": "A"}
+DT_S = 1e-3
+
+
+def _rows(n: int, width: int = WIDTH, seed: int = 0) -> np.ndarray:
+    """(n, width) float32 rows with awkward values (denormals, extremes, inf, NaN) mixed in."""
+    rows = np.random.default_rng(seed).standard_normal((n, width)).astype(np.float32)
+    specials = np.array([np.nan, np.inf, -np.inf, 1e-45, -0.0, 3.4e38], dtype=np.float32)
+    rows.flat[: specials.size * 7 : 7] = specials
+    return rows
+
+
+def _write(path: Path, rows: np.ndarray, fields: dict[str, int] = FIELDS) -> None:
+    """Log ``rows`` at 1 kHz starting at t = 1 ms and close with success."""
+    with RunLogWriter(path, META, fields) as log:
+        for k, row in enumerate(rows):
+            log.step((k + 1) * DT_S, row)
+        log.close("success", "all BOs done")
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Bitwise equality of float32 arrays (NaN included)."""
+    return a.shape == b.shape and np.array_equal(a.view(np.uint32), b.view(np.uint32))
+
+
+def test_round_trip_steps_exact(tmp_path: Path) -> None:
+    rows = _rows(457)  # not a multiple of the flush block
+    path = tmp_path / "deep" / "dir" / "run.mcap"  # parent dirs are created
+    _write(path, rows)
+    run = read_run(path)
+    assert isinstance(run, RunLog)
+    assert run.field_names == ("pqm", "wrench_cmd", "q")
+    assert run.n_steps == 457 and not run.truncated
+    assert run.t_s.dtype == np.float64
+    np.testing.assert_allclose(run.t_s, (np.arange(457) + 1) * DT_S, rtol=0, atol=1e-12)
+    col = 0
+    for name, n in FIELDS.items():
+        assert run.fields[name].dtype == np.float32
+        assert _same_bits(run.fields[name], rows[:, col : col + n])
+        col += n
+    assert _same_bits(run.row(5), rows[5])
+    assert run.metadata == META
+
+
+def test_file_is_foxglove_ros2_cdr(tmp_path: Path) -> None:
+    ros2 = pytest.importorskip("mcap_ros2.decoder")  # mcap-ros2-support: dev-only dependency
+    rows = _rows(30)
+    path = tmp_path / "run.mcap"
+    _write(path, rows)
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[ros2.DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None  # footer + summary written
+        schemas = {s.name: s for s in summary.schemas.values()}
+        step = schemas[STEP_SCHEMA_NAME]
+        assert step.encoding == "ros2msg"
+        assert step.data.decode() == "float32[4] pqm\nfloat32[6] wrench_cmd\nfloat32[3] q\n"
+        channels = {c.topic: c for c in summary.channels.values()}
+        assert channels["/step"].message_encoding == "cdr"
+        assert channels["/events"].message_encoding == "json"
+        assert summary.schemas[channels["/events"].schema_id].encoding == "jsonschema"
+        decoded = list(reader.iter_decoded_messages(topics=["/step"]))
+    assert len(decoded) == 30
+    _, _, msg, first = decoded[1]
+    assert msg.data[:4] == CDR_HEADER and len(msg.data) == 4 + 4 * WIDTH
+    np.testing.assert_array_equal(np.array(first.wrench_cmd, dtype=np.float32), rows[1, 4:10])
+
+
+def test_events_order_content_and_interleaving(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    rows = _rows(600)
+    with RunLogWriter(path, META, FIELDS) as log:
+        for k, row in enumerate(rows):
+            t = (k + 1) * DT_S
+            log.step(t, row)
+            if k in (10, 250, 251):
+                log.event(t, "bo_start", bo=k, name=f"bo{k}")
+        log.close("success", "done", t_s=0.6, n_bos=3)
+    run = read_run(path)
+    assert [e["kind"] for e in run.events] == ["bo_start"] * 3 + ["success"]
+    assert run.events[0] == {"t_s": pytest.approx(0.011), "kind": "bo_start", "bo": 10, "name": "bo10"}
+    assert run.outcome == {"t_s": 0.6, "kind": "success", "reason": "done", "n_bos": 3}
+    with path.open("rb") as f:  # steps and events are in log-time order in the file
+        times = [r.log_time for r in StreamReader(f).records if hasattr(r, "log_time") and hasattr(r, "data")]
+    assert len(times) == 604 and times == sorted(times)
+
+
+def test_nan_and_numpy_in_event_payload(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with RunLogWriter(path, META, FIELDS) as log:
+        log.step(0.001, np.zeros(WIDTH, np.float32))
+        log.event(
+            0.001,
+            "contact",
+            force_n=np.float32("nan"),
+            wrench=np.array([1.5, np.inf, -np.inf, np.nan]),
+            count=np.int64(3),
+            ok=np.bool_(True),
+            nested={"a": (float("nan"), 2.0), 3: [np.float64(0.5)]},
+        )
+        log.close("failure", "force limit", peak_n=float("inf"))
+    run = read_run(path)
+    ev = run.events[0]
+    assert ev["force_n"] is None
+    assert ev["wrench"] == [1.5, None, None, None]
+    assert ev["count"] == 3 and ev["ok"] is True
+    assert ev["nested"] == {"a": [None, 2.0], "3": [0.5]}
+    assert run.outcome is not None and run.outcome["peak_n"] is None
+    json.dumps(run.events, allow_nan=False)  # strictly valid JSON
+    assert json_safe(np.arange(3, dtype=np.int16)) == [0, 1, 2]
+
+
+def test_context_manager_exception_closes_with_error(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with pytest.raises(RuntimeError, match="boom"), RunLogWriter(path, META, FIELDS) as log:
+        for k in range(250):
+            log.step((k + 1) * DT_S, np.full(WIDTH, k, np.float32))
+        raise RuntimeError("boom")
+    run = read_run(path)
+    assert run.n_steps == 250
+    assert run.outcome is not None
+    assert run.outcome["kind"] == "error"
+    assert run.outcome["reason"] == repr(RuntimeError("boom"))
+    assert run.outcome["t_s"] == pytest.approx(0.25)
+
+
+def test_keyboard_interrupt_closes_with_interrupted(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with pytest.raises(KeyboardInterrupt), RunLogWriter(path, META, FIELDS) as log:
+        for k in range(123):
+            log.step((k + 1) * DT_S, np.ones(WIDTH, np.float32))
+        raise KeyboardInterrupt
+    run = read_run(path)
+    assert run.n_steps == 123 and not run.truncated
+    assert run.outcome is not None and run.outcome["kind"] == "interrupted"
+
+
+def test_no_outcome_and_idempotent_close(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with RunLogWriter(path, META, FIELDS) as log:
+        log.step(0.001, np.ones(WIDTH, np.float32))
+    assert log.closed
+    log.close("success", "too late")  # no-op
+    run = read_run(path)
+    assert run.outcome is not None
+    assert (run.outcome["kind"], run.outcome["reason"]) == ("error", "writer closed without an outcome")
+    assert len(run.events) == 1
+    with pytest.raises(RuntimeError):
+        log.step(0.002, np.ones(WIDTH, np.float32))
+    with pytest.raises(RuntimeError):
+        log.event(0.002, "late")
+
+
+def test_writer_rejects_bad_input(tmp_path: Path) -> None:
+    with pytest.raises(ValueError):
+        RunLogWriter(tmp_path / "a.mcap", {}, {})
+    with pytest.raises(ValueError):
+        RunLogWriter(tmp_path / "b.mcap", {}, {"Bad-Name": 3})
+    with pytest.raises(ValueError):
+        RunLogWriter(tmp_path / "c.mcap", {}, {"q": 0})
+    with pytest.raises(TypeError):
+        RunLogWriter(tmp_path / "d.mcap", {"seed": 7}, FIELDS)  # type: ignore[dict-item]
+    with RunLogWriter(tmp_path / "e.mcap", {}, FIELDS) as log:
+        with pytest.raises(ValueError, match="shape"):
+            log.step(0.0, np.zeros(WIDTH + 1, np.float32))
+        with pytest.raises(ValueError, match="time"):
+            log.step(float("nan"), np.zeros(WIDTH, np.float32))
+        with pytest.raises(ValueError, match="time"):
+            log.event(-1.0, "x")
+        with pytest.raises(ValueError, match="outcome"):
+            log.close("timeout", "not an outcome kind")
+        log.close("success", "ok")
+    assert read_run(tmp_path / "e.mcap").n_steps == 0
+
+
+def test_truncated_file(tmp_path: Path) -> None:
+    rows = _rows(6000, width=100)  # ~2.6 MB: the first half holds at least one whole chunk
+    fields = {"pqm": 32, "wrench_cmd": 6, "rest": 62}
+    path = tmp_path / "full.mcap"
+    _write(path, rows, fields)
+    data = path.read_bytes()
+    half = tmp_path / "half.mcap"
+    half.write_bytes(data[: len(data) // 2])
+    with pytest.raises(LogError, match="truncated") as err:
+        read_run(half)
+    assert str(half) in str(err.value) and "\n" not in str(err.value)
+    part = read_run(half, allow_truncated=True)
+    assert part.truncated and 0 < part.n_steps < 6000
+    assert part.metadata == META and part.outcome is None
+    assert _same_bits(part.fields["pqm"], rows[: part.n_steps, :32])
+    tiny = tmp_path / "tiny.mcap"
+    tiny.write_bytes(data[:100])
+    for allow in (False, True):
+        with pytest.raises(LogError):
+            read_run(tiny, allow_truncated=allow)
+
+
+@pytest.mark.parametrize(
+    "content",
+    [
+        b"",
+        b"MCA",
+        b"name,value\nseed,7\n",
+        np.random.default_rng(1).bytes(5000),
+        b"\x89MCAP0\r\n" + bytes(64),
+    ],
+    ids=["empty", "short", "text", "random", "magic-then-garbage"],
+)
+def test_not_mcap(tmp_path: Path, content: bytes) -> None:
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(LogError) as err:
+        read_run(path)
+    assert str(path) in str(err.value)
+
+
+def test_missing_file_and_directory(tmp_path: Path) -> None:
+    with pytest.raises(LogError, match="not found"):
+        read_run(tmp_path / "nope.mcap")
+    with pytest.raises(LogError, match="directory"):
+        read_run(tmp_path)
+
+
+def test_mcap_without_step_schema(tmp_path: Path) -> None:
+    path = tmp_path / "other.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("foo/msg/Bar", "ros2msg", b"float32[3] x\n")
+        cid = w.register_channel("/step", "cdr", sid)
+        w.add_message(cid, 1, CDR_HEADER + bytes(12), 1)
+        w.finish()
+    with pytest.raises(LogError, match="not a blendctl run log"):
+        read_run(path)
+
+
+def test_layout_comes_from_schema(tmp_path: Path) -> None:
+    path = tmp_path / "custom.mcap"
+    values = np.arange(5, dtype="<f4")
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(STEP_SCHEMA_NAME, "ros2msg", b"# custom\nfloat32[2] a\n\nfloat32[3] b\n")
+        cid = w.register_channel("/step", "cdr", sid)
+        w.add_message(cid, 2_000_000, CDR_HEADER + values.tobytes(), 2_000_000)
+        w.finish()
+    run = read_run(path)
+    assert run.field_names == ("a", "b") and run.metadata == {} and run.outcome is None
+    np.testing.assert_array_equal(run.fields["b"], [[2.0, 3.0, 4.0]])
+    assert run.t_s.tolist() == [0.002]
+    with pytest.raises(ValueError):
+        parse_step_msgdef("float64[3] x\n")
+
+
+def test_summarize(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with RunLogWriter(path, META, FIELDS) as log:
+        for k in range(1000):
+            log.step((k + 1) * DT_S, np.zeros(WIDTH, np.float32))
+            if k == 499:
+                log.event((k + 1) * DT_S, "contact")
+        log.close("failure", "no socket found")
+    s = summarize(read_run(path))
+    assert s["n_steps"] == 1000
+    assert s["duration_s"] == pytest.approx(0.999)
+    assert s["fields"] == FIELDS
+    assert (s["outcome"], s["reason"]) == ("failure", "no socket found")
+    assert s["n_events"] == 2
+    assert s["events"] == [{"kind": "contact", "t_s": 0.5}, {"kind": "failure", "t_s": 1.0}]
+    assert s["metadata_keys"] == list(META)
+    assert s["truncated"] is False
+    json.dumps(s, allow_nan=False)
