@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 from datetime import datetime
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -29,7 +29,7 @@ out = Console()
 err = Console(stderr=True)
 
 
-class Switch(str, Enum):
+class Switch(StrEnum):
     """Switching methods available on the command line."""
 
     oracle = "oracle"
@@ -89,7 +89,7 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object per trial.")] = False,
 ) -> None:
     """Run a process on the simulated Panda; one MCAP log per trial."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
     from blendctl.executor import run_trial
     from blendctl.recipe import load_recipe, resolve_process
@@ -118,10 +118,12 @@ def run(
         with progress:
             for i in range(trials):
                 trial_seed = seed + i
-                task = progress.add_task(f"{recipe.name} {pos} {switch.value} seed {trial_seed}", total=horizon, bo="")
+                task = progress.add_task(
+                    f"{recipe.name} {pos} {switch.value} seed {trial_seed}", total=horizon, bo=""
+                )
                 log_path = log_dir / recipe.name / f"{stamp}-{pos}-{switch.value}-s{trial_seed}.mcap"
 
-                def report(t_s: float, bo: str, task: int = task) -> None:
+                def report(t_s: float, bo: str, task: TaskID = task) -> None:
                     progress.update(task, completed=t_s, bo=bo)
 
                 result = run_trial(recipe, text, pos, switch.value, trial_seed, log_path, progress=report)

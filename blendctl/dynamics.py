@@ -19,8 +19,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from blendctl.sim.robot import TIP_FRAME
 from blendctl.control import kernels
+from blendctl.sim.robot import TIP_FRAME
 from blendctl.state import F64, RobotState
 
 
@@ -89,7 +89,7 @@ class PandaDynamics:
             jdot=jdot,
             jbar=jbar,
             gravity_torque=grav,
-            wrench_ext=tau_ext @ jbar + wrench_noise,
+            wrench_ext=wrench_ext,
         )
 
 
@@ -124,6 +124,15 @@ class MomentumObserver:
         if self._p0 is None:
             self._p0 = np.zeros(dq.shape[0])
         return kernels.momentum_observer_step(
-            mass, cor, grav, dq, tau_last_step, self._p0, self._integral, self._previous_terms,
-            self.gain, self.dt, first,
+            mass,
+            cor,
+            grav,
+            dq,
+            tau_last_step,
+            self._p0,
+            self._integral,
+            self._previous_terms,
+            self.gain,
+            self.dt,
+            first,
         )

@@ -156,7 +156,7 @@ class SensorNoise:
         return sample[:7], sample[7:]
 
 
-class _Outcome(Exception):
+class _RunEnded(Exception):  # noqa: N818 - control flow, not an error
     """Raised inside the loop to end the run with a reason."""
 
     def __init__(self, success: bool, reason: str, detail: str) -> None:
@@ -291,8 +291,8 @@ def run_trial(
     n_steps = math.ceil((sum(s.bo.timeout_s for s in slots) + blend.duration_s * n_bos) / dt)
     t = 0.0
 
-    def outcome(success: bool, reason: str, detail: str) -> _Outcome:
-        return _Outcome(success, reason, detail)
+    def outcome(success: bool, reason: str, detail: str) -> _RunEnded:
+        return _RunEnded(success, reason, detail)
 
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with RunLogWriter(log_path, metadata, fields) as log:
@@ -341,7 +341,7 @@ def run_trial(
                         raise outcome(
                             False,
                             "premature_transition",
-                            f"BO {idx} ({slots[idx].bo.label}) ended at {t_switch:.3f} s, before its true end",
+                            f"BO {idx} ({slots[idx].bo.label}) ended at {t_switch:.3f} s, before its true end",  # noqa: E501
                         )
                 # --- current BO: reference and UFIC wrench (3)-(5) ---------------------------------
                 wrenches[current], ref_position = slot.control(t, state, dt)
@@ -438,7 +438,7 @@ def run_trial(
                 if progress is not None and k % 100 == 0:
                     progress(t, slots[current].bo.label)
             raise outcome(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
-        except _Outcome as end:
+        except _RunEnded as end:
             log.close(
                 "success" if end.success else "failure",
                 end.reason,

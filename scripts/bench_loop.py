@@ -25,7 +25,7 @@ from blendctl.sim.scene import build_world
 
 
 def bare_step_us(process: str, position: str, seed: int, n_steps: int = 5000) -> float:
-    """Mean wall time of ``mj_step`` [us] on the trial's scene, robot holding still under gravity compensation."""
+    """Mean wall time of ``mj_step`` [us] on the trial's scene, the robot held by gravity compensation."""
     recipe = load_recipe(resolve_process(process))
     setup = TrialSetup.draw(recipe, seed)
     pose = recipe.positions.get(position)
@@ -49,13 +49,16 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--method", default="oracle")
     args = parser.parse_args()
-    print(f"{'process':12s} {'steps':>7s} {'loop us/step':>13s} {'mj_step us':>11s} {'ratio':>7s} {'RTF':>7s}  outcome")
+    head = ("process", "steps", "loop us/step", "mj_step us", "ratio", "RTF")
+    print(f"{head[0]:12s} {head[1]:>7s} {head[2]:>13s} {head[3]:>11s} {head[4]:>7s} {head[5]:>7s}  outcome")
     with tempfile.TemporaryDirectory() as tmp:
         # Warm-up: the first trial of a process loads the compiled kernels (numba disk cache,
         # or compiles them on a fresh install); every later trial runs at the steady rate.
         warm = resolve_process("touch")
         t0 = time.perf_counter()
-        run_trial(load_recipe(warm), warm.read_text(encoding="utf-8"), "A", "oracle", 0, Path(tmp) / "warm.mcap")
+        run_trial(
+            load_recipe(warm), warm.read_text(encoding="utf-8"), "A", "oracle", 0, Path(tmp) / "warm.mcap"
+        )
         print(f"(warm-up trial incl. kernel load/compile: {time.perf_counter() - t0:.2f} s)")
         for process in args.processes:
             path = resolve_process(process)
@@ -68,10 +71,9 @@ def main() -> None:
             loop_us = wall / steps * 1e6
             bare_us = bare_step_us(process, args.pos, args.seed)
             rtf = result.duration_s / wall
-            print(
-                f"{process:12s} {steps:7d} {loop_us:13.1f} {bare_us:11.1f} {loop_us / bare_us:7.1f} {rtf:7.1f}x"
-                f"  {result.reason}"
-            )
+            ratio = loop_us / bare_us
+            cols = f"{process:12s} {steps:7d} {loop_us:13.1f} {bare_us:11.1f} {ratio:7.1f} {rtf:7.1f}x"
+            print(f"{cols}  {result.reason}")
 
 
 if __name__ == "__main__":

@@ -42,5 +42,8 @@ def blend_weights(n_bos: int, current: int, alpha: float) -> F64:
 
 
 def blended_wrench(weights: F64, wrenches: F64) -> F64:
-    """f'_ctrl of (20)-(21): sum_BO w_BO f_ctrl,BO. ``wrenches`` is (n_bos, 6); rows of unused BOs may be 0."""
+    """f'_ctrl of (20)-(21): sum_BO w_BO f_ctrl,BO.
+
+    ``wrenches`` is (n_bos, 6); rows of BOs with zero weight are ignored.
+    """
     return weights @ wrenches

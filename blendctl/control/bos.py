@@ -76,7 +76,13 @@ def move_to_pose(bo: rc.MoveToPose, t_s: float, ctx: BOContext) -> Reference:
     s, ds, dds = min_jerk(t_s, bo.duration_s)
     target = ctx.goal_position + np.asarray(bo.offset_m)
     pose = kernels.interpolated_pose(
-        ctx.start_position, ctx.start_rotation, target - ctx.start_position, ctx.start_to_goal_rotvec, s, ds, dds
+        ctx.start_position,
+        ctx.start_rotation,
+        target - ctx.start_position,
+        ctx.start_to_goal_rotvec,
+        s,
+        ds,
+        dds,
     )
     return Reference(*pose, ZERO6)
 

@@ -151,7 +151,7 @@ def task_space_terms(
     jbar = jminv.T @ lambda_c
     twist = jacobian @ dq
     wrench = tau_ext @ jbar + wrench_noise
-    return lambda_c, jbar, twist, wrench
+    return lambda_c, jbar, twist, wrench  # type: ignore[return-value]  # numpy stubs widen inv()
 
 
 @njit(cache=True)
@@ -191,7 +191,14 @@ def momentum_observer_step(
 
 @njit(cache=True)
 def pqm_vector(
-    position: F64, rotation: F64, twist: F64, wrench_ext: F64, tau: F64, goal: F64, tool_mass_kg: float, g: float
+    position: F64,
+    rotation: F64,
+    twist: F64,
+    wrench_ext: F64,
+    tau: F64,
+    goal: F64,
+    tool_mass_kg: float,
+    g: float,
 ) -> F64:  # pragma: no cover - compiled
     """s_t of (7) with (8)-(9); orientation relative to the tool-down frame diag(1, -1, -1)."""
     s = np.empty(32)

@@ -26,7 +26,6 @@ from blendctl.control import kernels
 from blendctl.control.poses import orientation_error
 from blendctl.state import F64, RobotState
 
-
 _ZERO6 = np.zeros(6)
 _ZERO6.setflags(write=False)
 

@@ -1,0 +1,228 @@
+"""Equation-level unit tests against hand-computed values: (4)-(5), (8)-(9), (14)-(17), (20), (25)-(27)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
+from blendctl.control.poses import axis_angle_matrix, orientation_error, rotation_vector
+from blendctl.control.pqm import N_PQM, PQM_NAMES, pqm_vector
+from blendctl.control.tank import tank_power, tank_step, valve
+from blendctl.control.ufic import Reference, UficGains, joint_torques, ufic
+from blendctl.state import RobotState
+
+DOWN = np.diag([1.0, -1.0, -1.0])
+
+
+def make_state(**overrides: object) -> RobotState:
+    """A hand-made snapshot: identity Cartesian inertia, tool pointing down at (0.4, 0, 0.2)."""
+    rng = np.random.default_rng(0)
+    jac = rng.normal(size=(6, 7))
+    mass = np.eye(7) * 2.0
+    minv = np.linalg.inv(mass)
+    lam = np.linalg.inv(jac @ minv @ jac.T)
+    fields: dict[str, object] = dict(
+        t_s=0.0,
+        q=np.zeros(7),
+        dq=np.zeros(7),
+        tau_measured=np.arange(7, dtype=float),
+        position=np.array([0.4, 0.0, 0.2]),
+        rotation=DOWN.copy(),
+        twist=np.zeros(6),
+        jacobian=jac,
+        mass_matrix=mass,
+        lambda_c=np.eye(6) * 4.0,
+        coriolis=np.zeros((7, 7)),
+        jdot=np.zeros((6, 7)),
+        jbar=minv @ jac.T @ lam,
+        gravity_torque=np.zeros(7),
+        wrench_ext=np.zeros(6),
+    )
+    fields.update(overrides)
+    return RobotState(**fields)  # type: ignore[arg-type]
+
+
+def gains(**overrides: object) -> UficGains:
+    fields: dict[str, object] = dict(
+        stiffness=np.array([700.0, 700.0, 700.0, 50.0, 50.0, 50.0]),
+        damping=None,
+        damping_ratio=1.0,
+        min_damping=np.zeros(6),
+        force_p=0.5,
+        force_i=0.5,
+        integral_limit=20.0,
+    )
+    fields.update(overrides)
+    return UficGains(**fields)  # type: ignore[arg-type]
+
+
+# --- poses ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-8, 0.3, 2.0, math.pi - 1e-3, math.pi - 1e-6, math.pi])
+def test_rotation_vector_matches_scipy(angle: float) -> None:
+    axis = np.array([0.962, -0.275, -0.002])
+    axis /= np.linalg.norm(axis)
+    rot = Rotation.from_rotvec(axis * angle).as_matrix()
+    ours = rotation_vector(rot)
+    ref = Rotation.from_matrix(rot).as_rotvec()
+    if angle > math.pi - 1e-3:  # axis sign is ambiguous at pi: compare the rotations instead
+        assert np.allclose(axis_angle_matrix(ours), rot, atol=1e-6)
+    else:
+        assert np.allclose(ours, ref, atol=1e-9)
+
+
+def test_orientation_error_is_rotvec_of_rd_rt() -> None:
+    rot = Rotation.from_rotvec([0.1, -0.2, 0.3]).as_matrix()
+    rot_d = Rotation.from_rotvec([0.05, 0.1, -0.1]).as_matrix()
+    expected = Rotation.from_matrix(rot_d @ rot.T).as_rotvec()
+    assert np.allclose(orientation_error(rot_d, rot), expected, atol=1e-12)
+
+
+# --- UFIC (4)-(5) -----------------------------------------------------------------------------------
+
+
+def test_impedance_term_4_hand_computed() -> None:
+    # x~ = (0.01, -0.02, 0.005) m, rotation error 0.1 rad about x; twist (0.1, 0, 0, 0, 0, 0.2).
+    state = make_state(twist=np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.2]))
+    ref_rot = axis_angle_matrix(np.array([0.1, 0.0, 0.0])) @ DOWN
+    ref = Reference(np.array([0.41, -0.02, 0.205]), ref_rot, np.zeros(6), np.zeros(6), np.zeros(6))
+    out = ufic(state, ref, gains(force_p=0.0, force_i=0.0), np.zeros(6), 0.001)
+    # D = 2 sqrt(Lambda_ii K_ii) with Lambda = 4 I: sqrt(4*700)*2 = 105.83, sqrt(4*50)*2 = 28.28
+    d_t, d_r = 2 * math.sqrt(4 * 700), 2 * math.sqrt(4 * 50)
+    expected = np.array([700 * 0.01 - d_t * 0.1, 700 * -0.02, 700 * 0.005, 50 * 0.1, 0.0, -d_r * 0.2])
+    assert np.allclose(out.wrench_impedance, expected, atol=1e-9)
+    assert np.allclose(out.wrench_force, 0.0)
+    assert np.allclose(out.wrench, out.wrench_impedance + out.wrench_force)  # (3)
+
+
+def test_impedance_feedforward_uses_cartesian_inertia() -> None:
+    state = make_state()
+    acc = np.array([1.0, 0.0, -2.0, 0.0, 0.5, 0.0])
+    ref = Reference(state.position.copy(), DOWN.copy(), np.zeros(6), acc, np.zeros(6))
+    out = ufic(state, ref, gains(force_p=0.0, force_i=0.0), np.zeros(6), 0.001)
+    assert np.allclose(out.wrench_impedance, 4.0 * acc)  # M_C x_ddot_d with M_C = 4 I
+
+
+def test_force_term_5_hand_computed() -> None:
+    # f_d = -10 N z (push down); the robot exerts -f_ext = -6 N z: error -4 N z.
+    state = make_state(wrench_ext=np.array([0.0, 0.0, 6.0, 0.0, 0.0, 0.0]))
+    f_d = np.array([0.0, 0.0, -10.0, 0.0, 0.0, 0.0])
+    ref = Reference(state.position.copy(), DOWN.copy(), np.zeros(6), np.zeros(6), f_d)
+    integral0 = np.array([0.0, 0.0, -1.0, 0.0, 0.0, 0.0])
+    out = ufic(state, ref, gains(stiffness=np.zeros(6)), integral0, 0.01)
+    # integral = -1 + (-4)(0.01) = -1.04; f_frc = -10 + 0.5(-4) + 0.5(-1.04) = -12.52
+    assert out.force_integral[2] == pytest.approx(-1.04)
+    assert out.wrench_force[2] == pytest.approx(-12.52)
+    assert np.allclose(np.delete(out.wrench_force, 2), 0.0)
+
+
+def test_force_integral_is_clamped() -> None:
+    state = make_state()
+    f_d = np.array([0.0, 0.0, -10.0, 0.0, 0.0, 0.0])
+    ref = Reference(state.position.copy(), DOWN.copy(), np.zeros(6), np.zeros(6), f_d)
+    out = ufic(state, ref, gains(integral_limit=2.0), np.array([0, 0, -100.0, 0, 0, 0]), 0.001)
+    assert out.force_integral[2] == pytest.approx(-4.0)  # |K_i * integral| <= 2 N
+
+
+def test_explicit_damping_and_floor() -> None:
+    state = make_state(twist=np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0]))
+    ref = Reference(state.position.copy(), DOWN.copy(), np.zeros(6), np.zeros(6), np.zeros(6))
+    g = gains(stiffness=np.zeros(6), min_damping=np.array([0, 0, 30.0, 0, 0, 0]), force_p=0, force_i=0)
+    assert ufic(state, ref, g, np.zeros(6), 0.001).wrench[2] == pytest.approx(-30.0)
+    g2 = gains(damping=np.full(6, 12.0), force_p=0, force_i=0)
+    assert ufic(state, ref, g2, np.zeros(6), 0.001).wrench[2] == pytest.approx(-12.0)
+
+
+def test_null_space_posture_does_not_act_on_the_tool() -> None:
+    state = make_state(q=np.full(7, 0.3), dq=np.full(7, 0.1))
+    wrench = np.array([1.0, -2.0, 3.0, 0.1, 0.2, -0.3])
+    limits = np.full(7, 1e6)
+    tau = joint_torques(state, wrench, np.zeros(7), 10.0, limits)
+    # The dynamically consistent projection: Jbar^T tau recovers exactly the task wrench.
+    assert np.allclose(state.jbar.T @ tau, wrench, atol=1e-9)
+    tau_free = joint_torques(state, wrench, state.q, 0.0, limits)
+    assert np.allclose(tau_free, state.jacobian.T @ wrench)  # (6) without posture and gravity
+
+
+def test_torques_are_clipped_to_limits() -> None:
+    state = make_state()
+    limits = np.array([87.0] * 4 + [12.0] * 3)
+    tau = joint_torques(state, np.full(6, 1e5), state.q, 0.0, limits)
+    assert np.all(np.abs(tau) <= limits + 1e-12)
+
+
+# --- PQMs (7)-(9) -------------------------------------------------------------------------------------
+
+
+def test_pqm_vector_layout_and_energies() -> None:
+    twist = np.array([0.3, -0.4, 0.0, 0.1, 0.2, 0.3])
+    state = make_state(twist=twist, wrench_ext=np.arange(6, dtype=float))
+    goal = np.array([0.4, 0.1, 0.15])
+    s = pqm_vector(state, goal, 0.5)
+    assert s.shape == (N_PQM,) and len(PQM_NAMES) == 32
+    assert np.allclose(s[0:3], state.position)
+    assert np.allclose(s[3:6], 0.0)  # tool exactly down
+    assert np.allclose(s[6:12], twist)
+    assert np.allclose(s[12:18], np.arange(6))
+    assert np.allclose(s[18:25], np.arange(7))
+    assert np.allclose(s[25:28], [0.0, -0.1, 0.05])
+    assert s[28] == pytest.approx(math.sqrt(0.1**2 + 0.05**2))
+    assert s[29] == pytest.approx(0.5 * 0.5 * (0.09 + 0.16))  # (8): 1/2 m v^T v = 0.0625 J
+    assert s[30] == pytest.approx(0.5 * 9.81 * 0.05)  # (9): m g dz = 0.24525 J
+    assert s[31] == pytest.approx(0.0)  # no vertical speed
+
+
+# --- blending (14)-(20) ----------------------------------------------------------------------------------
+
+
+def test_blend_time_and_alpha_hand_computed() -> None:
+    assert normalised_blend_time(2.25, 2.0, 0.5) == pytest.approx(0.5)  # (14)
+    assert blend_alpha(0.5, 10.0) == pytest.approx(0.5)  # (15) midpoint
+    assert blend_alpha(0.25, 10.0) == pytest.approx(1.0 / (1.0 + math.exp(2.5)))  # 0.0758582
+    assert blend_alpha(0.75, 10.0) == pytest.approx(1.0 / (1.0 + math.exp(-2.5)))
+    assert blend_alpha(-0.1, 10.0) == 0.0 and blend_alpha(1.0, 10.0) == 1.0
+
+
+def test_weights_complementary_bounded_and_summing_to_one_through_a_blend() -> None:
+    previous = 0.0
+    for t_norm in np.linspace(-0.2, 1.2, 141):
+        alpha = blend_alpha(float(t_norm), 8.0)
+        w = blend_weights(5, 1, alpha)
+        assert np.all((w >= 0.0) & (w <= 1.0))
+        assert w.sum() == pytest.approx(1.0)
+        assert w[1] == pytest.approx(1.0 - alpha) and w[2] == pytest.approx(alpha)  # (16)-(17)
+        assert w[0] == 0.0 and w[3] == 0.0 and w[4] == 0.0  # all others zero
+        assert alpha >= previous  # monotone
+        previous = alpha
+    assert np.allclose(blend_weights(3, 2, 0.4), [0.0, 0.0, 1.0])  # last BO: nothing to blend into
+
+
+def test_blended_wrench_20() -> None:
+    wrenches = np.array([[1.0, 0, 0, 0, 0, 0], [0, 2.0, 0, 0, 0, 0], [0, 0, 3.0, 0, 0, 0]])
+    w = blend_weights(3, 0, 0.25)
+    assert np.allclose(blended_wrench(w, wrenches), [0.75, 0.5, 0.0, 0, 0, 0])
+
+
+# --- energy tank (25)-(27) ---------------------------------------------------------------------------------
+
+
+def test_tank_drains_with_injected_power_and_refills_with_braking() -> None:
+    twist = np.array([0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    push = np.array([10.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert tank_power(twist, push) == pytest.approx(1.0)  # P = xdot^T f' = 1 W
+    s = tank_step(1.0, twist, push, 0.001, None)  # (25): 1 J - 1 W * 1 ms
+    assert s.energy_j == pytest.approx(0.999) and s.valve == 1.0
+    s = tank_step(1.0, twist, -push, 0.001, None)  # braking refills
+    assert s.energy_j == pytest.approx(1.001)
+    assert tank_step(1.0, twist, -push, 0.001, 1.0005).energy_j == pytest.approx(1.0005)  # cap
+
+
+def test_valve_26_closes_at_zero() -> None:
+    assert valve(0.5) == 1.0 and valve(0.0) == 0.0 and valve(-1e-9) == 0.0
+    s = tank_step(0.0005, np.array([1.0, 0, 0, 0, 0, 0]), np.array([1.0, 0, 0, 0, 0, 0]), 0.001, None)
+    assert s.energy_j < 0.0 and s.valve == 0.0  # (27): rho = 0 gates f'_ctrl from here on
