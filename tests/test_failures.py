@@ -1,0 +1,65 @@
+"""Provoked failures end with the right reason in the log and the JSON, exit 1, no traceback."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from blendctl.recipe import recipes_dir
+from blendctl.runlog import read_run
+
+CLI = [sys.executable, "-m", "blendctl.cli"]
+
+
+def _touch() -> dict[str, Any]:
+    return yaml.safe_load((recipes_dir() / "touch.yaml").read_text(encoding="utf-8"))
+
+
+def _short_timeout(d: dict[str, Any]) -> None:
+    d["bos"][1]["timeout_s"] = 0.3  # contact cannot be made in 0.3 s from 3 cm above
+
+
+def _early_threshold(d: dict[str, Any]) -> None:
+    d["bos"][1]["termination"]["baseline"]["value_m"] = 0.02  # "contact" 2 cm above the surface
+
+
+def _empty_tank(d: dict[str, Any]) -> None:
+    d["tank"]["initial_j"] = 1e-4
+
+
+def _force_limit(d: dict[str, Any]) -> None:
+    d["simulation"]["max_contact_force_n"] = 0.3  # below the 1 N that marks contact
+
+
+CASES = [
+    ("timeout", _short_timeout, "oracle", "bo_timeout"),
+    ("premature", _early_threshold, "baseline", "premature_transition"),
+    ("tank", _empty_tank, "oracle", "tank_empty"),
+    ("fault", _force_limit, "oracle", "controller_fault"),
+]
+
+
+@pytest.mark.parametrize(("name", "mutate", "method", "reason"), CASES, ids=[c[0] for c in CASES])
+def test_provoked_failure(name: str, mutate: Any, method: str, reason: str, tmp_path: Path) -> None:
+    data = _touch()
+    mutate(data)
+    recipe = tmp_path / f"{name}.yaml"
+    recipe.write_text(yaml.safe_dump(data), encoding="utf-8")
+    proc = subprocess.run(
+        [*CLI, "run", str(recipe), "--pos", "A", "--switch", method, "--log-dir", str(tmp_path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["success"] is False and result["reason"] == reason, result
+    last = read_run(result["log"]).events[-1]
+    assert last["kind"] == "failure" and last["reason"] == reason
