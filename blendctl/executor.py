@@ -282,6 +282,7 @@ def run_trial(
     )
     blend = recipe.blending
     wrenches = np.zeros((n_bos, 6))
+    one_hot = np.eye(n_bos)
     energy = tank_min = recipe.tank.initial_j
     tau_applied = np.zeros(7)
     current = 0
@@ -387,14 +388,17 @@ def run_trial(
                             log.event(t, "bo_start", index=current, bo=slot.bo.label)
                             wrenches[current], ref_position = slot.control(t, state, dt)
                 # --- blending (14)-(20): the next BO runs alongside the current one ------------------
-                alpha = 0.0
-                if blend_start is not None:
+                if blend_start is None:  # a single active BO: w = e_current and f' = f_ctrl,current
+                    alpha = 0.0
+                    weights = one_hot[current]
+                    wrench_cmd = wrenches[current].copy()
+                else:
                     alpha = blend_alpha(
                         normalised_blend_time(t, blend_start, blend.duration_s), blend.sharpness
                     )
                     wrenches[current + 1], _ = slots[current + 1].control(t, state, dt)
-                weights = blend_weights(n_bos, current, alpha)
-                wrench_cmd = blended_wrench(weights, wrenches)
+                    weights = blend_weights(n_bos, current, alpha)
+                    wrench_cmd = blended_wrench(weights, wrenches)
                 # --- energy tank (25)-(27) ------------------------------------------------------------
                 rho = valve(energy)
                 if rho == 0.0:
