@@ -95,6 +95,8 @@ class TrialResult:
     tank_min_j: float
     log: str
     bo_end_times_s: list[float] = field(default_factory=list)
+    bo_tank_change_j: list[float] = field(default_factory=list)
+    """Net tank energy change while each BO was current [J] (negative: the BO drained it)."""
 
     def to_json(self) -> dict[str, object]:
         """JSON-ready dict."""
@@ -105,7 +107,7 @@ def code_version() -> str:
     """Package version plus the git commit when run from a checkout."""
     try:
         commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
+            ["git", "describe", "--always", "--dirty"],
             cwd=Path(__file__).resolve().parent,
             capture_output=True,
             text=True,
@@ -289,6 +291,7 @@ def run_trial(
     blend_start: float | None = None
     pending_check: tuple[int, float] | None = None  # (BO index, switch time) awaiting its true event
     bo_end_times: list[float] = []
+    tank_marks = [energy]  # tank level each time a new BO became current
     n_steps = math.ceil((sum(s.bo.timeout_s for s in slots) + blend.duration_s * n_bos) / dt)
     t = 0.0
 
@@ -327,7 +330,7 @@ def run_trial(
                 if slot.ctx is None:
                     slot.start(t, BOContext(state.position, state.rotation, goal_position, goal_rotation))
                     policy.bo_started(current, slot.bo)
-                    log.event(t, "bo_start", index=current, bo=slot.bo.label)
+                    log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
                 if t - slot.start_t > slot.bo.timeout_s:
                     raise outcome(
                         False,
@@ -360,7 +363,7 @@ def run_trial(
                     )
                     if policy.done(inp, slot.ctx.start_position):  # type: ignore[union-attr]
                         bo_end_times.append(t)
-                        log.event(t, "bo_end", index=current, bo=slot.bo.label)
+                        log.event(t, "bo_end", index=current, bo=slot.bo.label, tank_j=energy)
                         if policy.name != "oracle" and true_end(slot.bo, truth) is False:
                             pending_check = (current, t)
                         if current == n_bos - 1:
@@ -383,9 +386,10 @@ def run_trial(
                         else:  # hard switch: the next BO takes over at this very step
                             wrenches[current] = 0.0
                             current += 1
+                            tank_marks.append(energy)
                             slot = nxt
                             policy.bo_started(current, slot.bo)
-                            log.event(t, "bo_start", index=current, bo=slot.bo.label)
+                            log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
                             wrenches[current], ref_position = slot.control(t, state, dt)
                 # --- blending (14)-(20): the next BO runs alongside the current one ------------------
                 if blend_start is None:  # a single active BO: w = e_current and f' = f_ctrl,current
@@ -436,6 +440,7 @@ def run_trial(
                 if blend_start is not None and alpha >= 1.0:
                     wrenches[current] = 0.0
                     current += 1
+                    tank_marks.append(energy)
                     blend_start = None
                     log.event(t, "blend_end", bo=slots[current].bo.label)
                     policy.bo_started(current, slots[current].bo)
@@ -463,4 +468,7 @@ def run_trial(
                 tank_min_j=float(tank_min),
                 log=str(log_path),
                 bo_end_times_s=bo_end_times,
+                bo_tank_change_j=[
+                    float(b - a) for a, b in zip(tank_marks, [*tank_marks[1:], energy], strict=True)
+                ],
             )
