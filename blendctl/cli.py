@@ -15,6 +15,7 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from blendctl.errors import BlendctlError
@@ -45,7 +46,7 @@ def _fail(exc: BlendctlError) -> typer.Exit:
 def validate(
     recipes: Annotated[list[Path], typer.Argument(help="Recipe YAML files to check.")],
 ) -> None:
-    """Validate recipe files; exit 2 naming the file and field of every problem."""
+    """Validate recipe files; exit 2 naming the file, field and line of every problem."""
     from blendctl.recipe import load_recipe
 
     bad = 0
@@ -53,29 +54,40 @@ def validate(
         try:
             recipe = load_recipe(path)
         except BlendctlError as exc:
-            err.print(str(exc), highlight=False, markup=False)
+            err.print(str(exc), highlight=False, markup=False, soft_wrap=True)
             bad += 1
             continue
-        out.print(f"[green]ok[/] {path}: {recipe.name} ({len(recipe.bos)} BOs)", highlight=False)
+        out.print(
+            f"[green]ok[/] {escape(str(path))}: {escape(recipe.name)} ({len(recipe.bos)} BOs)",
+            highlight=False,
+            soft_wrap=True,
+        )
     if bad:
+        if len(recipes) > 1:
+            err.print(f"{bad} of {len(recipes)} recipes are invalid", highlight=False, soft_wrap=True)
         raise typer.Exit(2)
 
 
 @app.command("recipes")
 def list_recipes() -> None:
-    """List the shipped processes with their BO sequences."""
+    """List the shipped processes with their BO sequences; exit 2 if one of them is invalid."""
     from blendctl.recipe import load_recipe, recipes_dir
 
     table = Table(title="shipped processes")
     for col in ("process", "tool", "fixture", "BO sequence", "description"):
         table.add_column(col)
+    bad = 0
     for path in sorted(recipes_dir().glob("*.yaml")):
         try:
             r = load_recipe(path)
         except BlendctlError as exc:
-            raise _fail(exc) from None
+            err.print(str(exc), highlight=False, markup=False, soft_wrap=True)
+            bad += 1
+            continue
         table.add_row(r.name, r.tool, r.fixture, " → ".join(bo.label for bo in r.bos), r.description)
     out.print(table)
+    if bad:
+        raise typer.Exit(2)
 
 
 @app.command()
@@ -91,8 +103,13 @@ def run(
     """Run a process on the simulated Panda; one MCAP log per trial."""
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-    from blendctl.executor import run_trial
     from blendctl.recipe import load_recipe, resolve_process
+
+    try:  # compiles the control kernels on a fresh install (seconds); Ctrl-C here is clean too
+        from blendctl.executor import run_trial
+    except KeyboardInterrupt:
+        err.print("[yellow]interrupted[/] before any trial started")
+        raise typer.Exit(130) from None
 
     try:
         path = resolve_process(process)

@@ -21,8 +21,7 @@ from blendctl.control.poses import axis_angle_matrix, rotation_vector
 from blendctl.control.ufic import Reference
 from blendctl.state import F64
 
-ZERO6 = np.zeros(6)
-ZERO6.setflags(write=False)
+ZERO6 = np.zeros(6)  # shared; never mutated (numba kernels take writable arrays)
 _APPROACH_RAMP_S = 0.2  # establish contact: time to reach the approach speed [s]
 
 

@@ -13,12 +13,27 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
 from blendctl.state import F64
 
+# Eager compilation with explicit signatures: every kernel is compiled (or loaded from the
+# on-disk cache) when this module is imported, never inside the 1 kHz loop, and an argument
+# of the wrong type fails loudly instead of silently compiling a second specialisation.
+_TYPES = {
+    "V": types.float64[::1],  # contiguous vector
+    "M": types.float64[:, ::1],  # C-contiguous matrix (what pinocchio and numpy produce)
+    "f8": types.float64,
+    "b1": types.boolean,
+}
 
-@njit(cache=True)
+
+def _sig(text: str) -> object:
+    """A numba signature from a compact spec such as ``"V(M, M)"`` (see :data:`_TYPES`)."""
+    return eval(text, {"Tuple": types.Tuple, **_TYPES})  # noqa: S307 - literal specs in this module only
+
+
+@njit(_sig("V(M)"), cache=True)
 def rotation_vector(rot: F64) -> F64:  # pragma: no cover - compiled
     """Rotation vector (axis * angle) [rad] of a 3x3 rotation matrix, robust near 0 and pi."""
     cos = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
@@ -48,7 +63,7 @@ def rotation_vector(rot: F64) -> F64:  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True)
+@njit(_sig("V(M, M)"), cache=True)
 def relative_rotation_vector(rot_a: F64, rot_b: F64) -> F64:  # pragma: no cover - compiled
     """Rotation vector of R_a R_b^T [rad] (the orientation error x_d - x for R_a = R_d, R_b = R)."""
     rel = np.empty((3, 3))
@@ -58,7 +73,7 @@ def relative_rotation_vector(rot_a: F64, rot_b: F64) -> F64:  # pragma: no cover
     return rotation_vector(rel)
 
 
-@njit(cache=True)
+@njit(_sig("Tuple((V, V, V))(V, V, V, V, M, V, V, M, V, V, M, V, V, V, V, f8, f8, f8, f8)"), cache=True)
 def ufic_wrench(
     stiffness: F64,
     damping_fixed: F64,
@@ -102,7 +117,7 @@ def ufic_wrench(
     return f_imp, f_frc, new_integral
 
 
-@njit(cache=True)
+@njit(_sig("V(M, M, V, V, V, V, M, V, f8, V)"), cache=True)
 def joint_torques(
     jacobian: F64,
     jbar: F64,
@@ -136,7 +151,7 @@ def joint_torques(
     return tau
 
 
-@njit(cache=True)
+@njit(_sig("Tuple((M, M, V, V))(M, M, V, V, V)"), cache=True)
 def task_space_terms(
     jacobian: F64, minv: F64, dq: F64, tau_ext: F64, wrench_noise: F64
 ) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
@@ -147,14 +162,14 @@ def task_space_terms(
         f_ext = Jbar^T tau_ext + noise (6,)).
     """
     jminv = jacobian @ minv
-    lambda_c = np.linalg.inv(jminv @ jacobian.T)
+    lambda_c = np.ascontiguousarray(np.linalg.inv(jminv @ jacobian.T))
     jbar = jminv.T @ lambda_c
     twist = jacobian @ dq
     wrench = tau_ext @ jbar + wrench_noise
     return lambda_c, jbar, twist, wrench  # type: ignore[return-value]  # numpy stubs widen inv()
 
 
-@njit(cache=True)
+@njit(_sig("V(M, M, V, V, V, V, V, V, f8, f8, b1)"), cache=True)
 def momentum_observer_step(
     mass: F64,
     cor: F64,
@@ -189,7 +204,7 @@ def momentum_observer_step(
     return residual
 
 
-@njit(cache=True)
+@njit(_sig("V(V, M, V, V, V, V, f8, f8)"), cache=True)
 def pqm_vector(
     position: F64,
     rotation: F64,
@@ -225,7 +240,7 @@ def pqm_vector(
     return s
 
 
-@njit(cache=True)
+@njit(_sig("M(V)"), cache=True)
 def axis_angle_matrix(rotvec: F64) -> F64:  # pragma: no cover - compiled
     """Rotation matrix of a rotation vector [rad] (Rodrigues)."""
     angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
@@ -241,7 +256,7 @@ def axis_angle_matrix(rotvec: F64) -> F64:  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True)
+@njit(_sig("Tuple((V, M, V, V))(V, M, V, V, f8, f8, f8)"), cache=True)
 def interpolated_pose(
     start_position: F64, start_rotation: F64, delta: F64, rotvec: F64, s: float, ds: float, dds: float
 ) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
@@ -259,7 +274,7 @@ def interpolated_pose(
     return position, rotation, velocity, acceleration
 
 
-@njit(cache=True)
+@njit(_sig("V(M, M, M, M, V, V)"), cache=True)
 def feedforward_wrench(
     lambda_c: F64, jbar: F64, coriolis: F64, jdot: F64, velocity: F64, acceleration: F64
 ) -> F64:  # pragma: no cover - compiled

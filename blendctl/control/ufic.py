@@ -26,8 +26,7 @@ from blendctl.control import kernels
 from blendctl.control.poses import orientation_error
 from blendctl.state import F64, RobotState
 
-_ZERO6 = np.zeros(6)
-_ZERO6.setflags(write=False)
+_ZERO6 = np.zeros(6)  # shared; never mutated (numba kernels take writable arrays)
 
 
 @dataclass(frozen=True, slots=True)
