@@ -20,20 +20,14 @@ from blendctl.state import F64
 # Eager compilation with explicit signatures: every kernel is compiled (or loaded from the
 # on-disk cache) when this module is imported, never inside the 1 kHz loop, and an argument
 # of the wrong type fails loudly instead of silently compiling a second specialisation.
-_TYPES = {
-    "V": types.float64[::1],  # contiguous vector
-    "M": types.float64[:, ::1],  # C-contiguous matrix (what pinocchio and numpy produce)
-    "f8": types.float64,
-    "b1": types.boolean,
-}
+V = types.float64[::1]  # contiguous float64 vector
+M = types.float64[:, ::1]  # C-contiguous float64 matrix (what pinocchio and numpy produce)
+f8 = types.float64
+b1 = types.boolean
+Tuple = types.Tuple
 
 
-def _sig(text: str) -> object:
-    """A numba signature from a compact spec such as ``"V(M, M)"`` (see :data:`_TYPES`)."""
-    return eval(text, {"Tuple": types.Tuple, **_TYPES})  # noqa: S307 - literal specs in this module only
-
-
-@njit(_sig("V(M)"), cache=True)
+@njit(V(M), cache=True)
 def rotation_vector(rot: F64) -> F64:  # pragma: no cover - compiled
     """Rotation vector (axis * angle) [rad] of a 3x3 rotation matrix, robust near 0 and pi."""
     cos = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
@@ -63,7 +57,7 @@ def rotation_vector(rot: F64) -> F64:  # pragma: no cover - compiled
     return out
 
 
-@njit(_sig("V(M, M)"), cache=True)
+@njit(V(M, M), cache=True)
 def relative_rotation_vector(rot_a: F64, rot_b: F64) -> F64:  # pragma: no cover - compiled
     """Rotation vector of R_a R_b^T [rad] (the orientation error x_d - x for R_a = R_d, R_b = R)."""
     rel = np.empty((3, 3))
@@ -73,7 +67,7 @@ def relative_rotation_vector(rot_a: F64, rot_b: F64) -> F64:  # pragma: no cover
     return rotation_vector(rel)
 
 
-@njit(_sig("Tuple((V, V, V))(V, V, V, V, M, V, V, M, V, V, M, V, V, V, V, f8, f8, f8, f8)"), cache=True)
+@njit(Tuple((V, V, V))(V, V, V, V, M, V, V, M, V, V, M, V, V, V, V, f8, f8, f8, f8), cache=True)
 def ufic_wrench(
     stiffness: F64,
     damping_fixed: F64,
@@ -117,7 +111,7 @@ def ufic_wrench(
     return f_imp, f_frc, new_integral
 
 
-@njit(_sig("V(M, M, V, V, V, V, M, V, f8, V)"), cache=True)
+@njit(V(M, M, V, V, V, V, M, V, f8, V), cache=True)
 def joint_torques(
     jacobian: F64,
     jbar: F64,
@@ -151,7 +145,7 @@ def joint_torques(
     return tau
 
 
-@njit(_sig("Tuple((M, M, V, V))(M, M, V, V, V)"), cache=True)
+@njit(Tuple((M, M, V, V))(M, M, V, V, V), cache=True)
 def task_space_terms(
     jacobian: F64, minv: F64, dq: F64, tau_ext: F64, wrench_noise: F64
 ) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
@@ -166,10 +160,10 @@ def task_space_terms(
     jbar = jminv.T @ lambda_c
     twist = jacobian @ dq
     wrench = tau_ext @ jbar + wrench_noise
-    return lambda_c, jbar, twist, wrench  # type: ignore[return-value]  # numpy stubs widen inv()
+    return lambda_c, jbar, twist, wrench
 
 
-@njit(_sig("V(M, M, V, V, V, V, V, V, f8, f8, b1)"), cache=True)
+@njit(V(M, M, V, V, V, V, V, V, f8, f8, b1), cache=True)
 def momentum_observer_step(
     mass: F64,
     cor: F64,
@@ -204,7 +198,7 @@ def momentum_observer_step(
     return residual
 
 
-@njit(_sig("V(V, M, V, V, V, V, f8, f8)"), cache=True)
+@njit(V(V, M, V, V, V, V, f8, f8), cache=True)
 def pqm_vector(
     position: F64,
     rotation: F64,
@@ -240,7 +234,7 @@ def pqm_vector(
     return s
 
 
-@njit(_sig("M(V)"), cache=True)
+@njit(M(V), cache=True)
 def axis_angle_matrix(rotvec: F64) -> F64:  # pragma: no cover - compiled
     """Rotation matrix of a rotation vector [rad] (Rodrigues)."""
     angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
@@ -256,7 +250,7 @@ def axis_angle_matrix(rotvec: F64) -> F64:  # pragma: no cover - compiled
     return out
 
 
-@njit(_sig("Tuple((V, M, V, V))(V, M, V, V, f8, f8, f8)"), cache=True)
+@njit(Tuple((V, M, V, V))(V, M, V, V, f8, f8, f8), cache=True)
 def interpolated_pose(
     start_position: F64, start_rotation: F64, delta: F64, rotvec: F64, s: float, ds: float, dds: float
 ) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
@@ -274,7 +268,7 @@ def interpolated_pose(
     return position, rotation, velocity, acceleration
 
 
-@njit(_sig("V(M, M, M, M, V, V)"), cache=True)
+@njit(V(M, M, M, M, V, V), cache=True)
 def feedforward_wrench(
     lambda_c: F64, jbar: F64, coriolis: F64, jdot: F64, velocity: F64, acceleration: F64
 ) -> F64:  # pragma: no cover - compiled
