@@ -76,31 +76,43 @@ def _peg(name: str, diameter_m: float, peg_len_m: float) -> Tool:
     )
 
 
+def _screwdriver(name: str, bit_radius_m: float) -> Tool:
+    length, bit_len = 0.16, 0.03
+    return Tool(
+        name=name,
+        mass_kg=0.60,
+        length_m=length,
+        holder_radius_m=0.025,
+        geoms=(
+            ToolGeom("cylinder", (bit_radius_m, 0.5 * bit_len, 0.0), (0, 0, -0.5 * bit_len)),
+            _holder(length, bit_len, 0.025),
+        ),
+    )
+
+
 TOOLS: dict[str, Tool] = {
     # Paper III.B: low-tolerance peg Ø6 mm, 29.91 mm long; high-tolerance peg Ø3 mm, 30.85 mm.
     "peg_6mm": _peg("peg_6mm", 0.006, 0.02991),
     "peg_3mm": _peg("peg_3mm", 0.003, 0.03085),
-    # USB-A plug: 12.0 x 4.5 mm shell, 12 mm long, in front of a moulded grip.
+    # USB-A plug: 12.0 x 4.5 mm shell, 12 mm long, in front of a moulded grip. The shell's
+    # long faces are recessed by 0.5 mm from 7 to 9 mm behind the tip: the latch windows the
+    # socket's spring tabs snap into at full depth (sim/fixtures/usb.py).
     "usb_plug": Tool(
         name="usb_plug",
         mass_kg=0.30,
         length_m=0.09,
         holder_radius_m=0.02,
         geoms=(
-            ToolGeom("box", (0.006, 0.00225, 0.006), (0, 0, -0.006)),
+            ToolGeom("box", (0.006, 0.00225, 0.0035), (0, 0, -0.0035)),
+            ToolGeom("box", (0.006, 0.00175, 0.001), (0, 0, -0.008)),
+            ToolGeom("box", (0.006, 0.00225, 0.0015), (0, 0, -0.0105)),
             ToolGeom("box", (0.009, 0.004, 0.015), (0, 0, -0.027)),
             _holder(0.09, 0.042, 0.02),
         ),
     ),
-    # Push-to-trigger screwdriver with a hex bit; the bit tip engages the screw head.
-    "screwdriver": Tool(
-        name="screwdriver",
-        mass_kg=0.60,
-        length_m=0.16,
-        holder_radius_m=0.025,
-        geoms=(
-            ToolGeom("cylinder", (0.002, 0.015, 0.0), (0, 0, -0.015)),
-            _holder(0.16, 0.03, 0.025),
-        ),
-    ),
+    # Push-to-trigger screwdrivers with a hex bit (3 mm for the M4 socket, 6 mm for the M8); the
+    # bit, modelled as its inscribed cylinder (radius = half the hex across flats), engages the
+    # screw head's socket (sim/fixtures/screw.py).
+    "screwdriver": _screwdriver("screwdriver", 0.0015),
+    "screwdriver_hex6": _screwdriver("screwdriver_hex6", 0.003),
 }

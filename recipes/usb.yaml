@@ -1,0 +1,118 @@
+# usb: Experiment II of the paper (Sec. III.B.2). A USB-A plug on the flange is plugged into a
+# socket and unplugged again: move-to-pose, establish contact, find socket, plug, unplug
+# (Table I BO1, BO2, BO3, BO8, BO9). The socket (sim/fixtures/usb.py) has the 0.25/0.30 mm
+# per-side clearance of a real USB-A receptacle, a 1 mm 45-degree lead-in and two spring
+# latching tabs (about 7 N to plug, 7 N to unplug).
+name: usb
+description: Plug a USB-A plug into its socket and unplug it again (paper Experiment II).
+tool: usb_plug
+fixture: usb_socket
+positions:
+  # Paper Sec. III.B: x_A, x_B = socket-mouth position [m] + vector part of the tool-down quaternion.
+  A: [0.465, -0.156, 0.094, 0.962, -0.275, -0.002]
+  B: [0.381, 0.192, 0.025, 0.955, -0.297, -0.003]
+  training:
+    # The socket's yaw is fixed at the mean tool yaw of A and B (-33.2 deg; the scene builder
+    # does not pass the pose orientation to fixtures), so training poses reuse orientations
+    # within 1.3 deg of it: those of A, B and their mean.
+    T1: [0.52, 0.00, 0.06, 0.962, -0.275, -0.002]
+    T2: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
+    T3: [0.36, -0.10, 0.08, 0.960, -0.285, -0.002]
+    T4: [0.50, -0.20, 0.03, 0.958, -0.286, -0.003]
+# Baseline thresholds (termination.baseline, hard switch): tuned once at position A as in the
+# paper (Sec. III.C.1). First guess from the nominal geometry: move 2 mm from the approach pose,
+# contact 0.5 mm above the mouth, socket found 0.5 mm below it (in the 1 mm lead-in), plugged
+# 11.5 mm deep (full depth 12 mm), unplugged 5 mm above. One run at A (seed 1) succeeded with
+# that first guess, so no adjustment was made. Note: in simulation the believed socket height is
+# exact (only x/y are randomised), which makes z thresholds easier than on the real robot.
+bos:
+  - kind: move_to_pose
+    gains:  # Table I, BO1
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    offset_m: [0.0, 0.0, 0.01]   # 1 cm above the believed socket mouth
+    duration_s: 3.0
+    termination:
+      condition: {kind: pose_reached, tolerance_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.01}
+      baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.002}
+    timeout_s: 6.0
+  - kind: establish_contact
+    gains:  # Table I, BO2
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    approach_speed_m_s: 0.005   # slow: the arm's large effective mass makes landing at speed a spike
+    max_travel_m: 0.03
+    termination:
+      learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: 0.0005}
+    timeout_s: 6.0
+  - kind: find_socket
+    gains:  # Table I, BO3; z is force-controlled (K_z = 0), so it gets a damping floor
+      stiffness: [450, 450, 0, 10, 10, 8]
+      damping: critical
+      min_damping: [0, 0, 150, 0, 0, 0]
+      force_p: 0.5
+      force_i: 0.5
+      # small anti-windup bound: with f_d = 0 in x/y the integral of (5) would otherwise
+      # build up against the sliding friction and cancel the spiral's spring force
+      force_integral_limit: 0.5
+    force_n: 1.5           # light press: drops into the lead-in, little friction to drag
+    force_ramp_s: 0.3
+    pitch_m: 0.0015        # below the ~2.5 mm capture width of the lead-in
+    speed_m_s: 0.005       # slow, "to avoid missing the socket" (Sec. IV)
+    max_radius_m: 0.007    # 2.5 mm fixture offset + landing error + the ~4 mm friction lag of the spring
+    termination:
+      learned: {model: find_socket, threshold: 0.85, moving_average: 3}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.0005}
+    timeout_s: 40.0
+  - kind: plug
+    gains:
+      # Table I gives BO8 no stiffness. z is left to the force (K_z = 0, damped by the floor)
+      # so the push is exactly f_d; x/y at 300 N/m hold the found position yet let the lead-in
+      # and the walls centre the plug (1 mm costs only 0.3 N); 20 Nm/rad about x/y carries the
+      # wiggle, about z keeps the yaw within the 0.3 mm clearance.
+      stiffness: [300, 300, 0, 20, 20, 20]
+      damping: critical
+      min_damping: [0, 0, 2500, 0, 0, 0]
+      force_p: 0.5
+      force_i: 0.5
+      force_integral_limit: 1.0   # limits the extra push when the latch gives way
+    force_n: 10.0          # above the ~7 N latch plus ~1 N tab friction
+    force_ramp_s: 0.5
+    depth_m: 0.014
+    wiggle: {amplitude_rad: 0.005, frequency_hz: 2.0}   # within the 0.02 rad the clearance allows
+    termination:
+      learned: {model: plug, threshold: 0.80, moving_average: 8}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.0115}
+    timeout_s: 15.0
+  - kind: unplug
+    gains:
+      # Table I gives BO9 no stiffness. K_z = 0: a z spring would pull the plug back towards
+      # where the BO started (inside the socket); x/y/rotations as for plug, to pull straight.
+      stiffness: [300, 300, 0, 20, 20, 20]
+      damping: critical
+      min_damping: [0, 0, 1000, 0, 0, 0]
+      force_p: 0.5
+      force_i: 0.5
+      force_integral_limit: 5.0
+    pull_force_n: 15.0    # peak pull, twice the ~7 N latch
+    period_s: 1.0
+    duty: 0.6
+    termination:
+      condition: {kind: risen_above, height_m: 0.005}   # no Table II model: plug 5 mm out
+      baseline: {axis: z, relative_to: position, op: above, value_m: 0.005}
+    timeout_s: 10.0
+blending: {duration_s: 0.5, sharpness: 10.0}
+tank: {initial_j: 1.0, cap_j: null}
+simulation:
+  dt_s: 0.001
+  noise: {joint_torque_nm: 0.02, wrench_force_n: 0.1, wrench_torque_nm: 0.01}
+  randomisation:
+    fixture_offset_m: 0.0025   # true socket up to 2.5 mm from where the recipe believes it
+    # plated-steel plug shell on a plastic housing: dry steel-on-nylon/PBT is about 0.3-0.4
+    friction: [0.3, 0.5]
+    start_joint_spread_rad: 0.02
