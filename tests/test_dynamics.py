@@ -11,7 +11,7 @@ from blendctl.control.ufic import Reference, UficGains, joint_torques, ufic
 from blendctl.dynamics import MomentumObserver, PandaDynamics
 from blendctl.executor import READY_Q
 from blendctl.sim.robot import TORQUE_LIMITS_NM
-from blendctl.sim.scene import build_world
+from blendctl.sim.scene import World, build_world
 
 
 @pytest.fixture(scope="module", params=["peg_6mm", "usb_plug"])
@@ -106,14 +106,18 @@ def _press(world, dyn, force_n: float, noise_n: float, seconds: float, force_gai
     return np.array(est), np.array(true)
 
 
-def test_fext_estimate_matches_true_contact_wrench_in_steady_contact() -> None:
-    # Plate surface just below the ready pose's tool tip, so contact is made within a few mm.
+def _plate_under_tip() -> tuple[World, PandaDynamics]:
+    """A plate 3 mm below the ready pose's tool tip, so contact is made within a few mm."""
     probe = build_world("peg_6mm", "plate", np.array([0.45, 0.0, 0.05]), 0.9, 0.001)
-    dyn = PandaDynamics(probe.urdf_xml)
     probe.data.qpos[:7] = READY_Q
     mujoco.mj_forward(probe.model, probe.data)
     tip = probe.data.xpos[probe.tip_body_id].copy()
     world = build_world("peg_6mm", "plate", tip - np.array([0.0, 0.0, 0.003]), 0.9, 0.001)
+    return world, PandaDynamics(world.urdf_xml)
+
+
+def test_fext_estimate_matches_true_contact_wrench_in_steady_contact() -> None:
+    world, dyn = _plate_under_tip()
     est, true = _press(world, dyn, 10.0, 0.0, 3.0)
     steady = slice(-500, None)
     # On the robot the plate pushes up: +10 N along z.
@@ -123,12 +127,7 @@ def test_fext_estimate_matches_true_contact_wrench_in_steady_contact() -> None:
 
 
 def test_fext_noise_matches_configured_level() -> None:
-    probe = build_world("peg_6mm", "plate", np.array([0.45, 0.0, 0.05]), 0.9, 0.001)
-    dyn = PandaDynamics(probe.urdf_xml)
-    probe.data.qpos[:7] = READY_Q
-    mujoco.mj_forward(probe.model, probe.data)
-    tip = probe.data.xpos[probe.tip_body_id].copy()
-    world = build_world("peg_6mm", "plate", tip - np.array([0.0, 0.0, 0.003]), 0.9, 0.001)
+    world, dyn = _plate_under_tip()
     sigma = 0.5
     # Force feedback off (K_p = K_i = 0, feed-forward f_d only) so the noise does not shake the
     # robot: what remains between estimate and truth is the configured sensor noise.
