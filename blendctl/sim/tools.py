@@ -110,9 +110,9 @@ TOOLS: dict[str, Tool] = {
             _holder(0.09, 0.042, 0.02),
         ),
     ),
-    # Push-to-trigger screwdrivers with a hex bit (3 mm for the M4 socket, 6 mm for the M8); the
-    # bit, modelled as its inscribed cylinder (radius = half the hex across flats), engages the
-    # screw head's socket (sim/fixtures/screw.py).
+    # Push-to-trigger screwdrivers with a hex bit (3 mm for the M4 screw, 6 mm for the M8); the
+    # bit, modelled as its inscribed cylinder (radius = half the hex across flats), comes to rest
+    # centred on the floor of the screw head's conical recess (sim/fixtures/screw.py).
     "screwdriver": _screwdriver("screwdriver", 0.0015),
     "screwdriver_hex6": _screwdriver("screwdriver_hex6", 0.003),
 }

@@ -1,0 +1,108 @@
+# screw-big: Experiment III of the paper with an M8x16 socket-head screw (pitch 1.25 mm) that
+# is started in its tapped hole with 8 mm of thread still to drive, and a push-to-trigger
+# screwdriver with a 6 mm hex bit that runs only while pushed with >= 25 N.
+# BOs: move-to-pose, establish contact, find the screw head, screw-drive (Table I BO1, BO2, BO5, BO7).
+name: screw-big
+description: Move above an M8 screw, touch its head, centre the bit in its recess, drive it until seated.
+tool: screwdriver_hex6
+fixture: screw_m8
+positions:
+  # Paper Sec. III.B: x_A, x_B = position [m] + vector part of the tool-down quaternion. The
+  # position is the top centre of the screw head at the start (the fixture's feature).
+  A: [0.465, -0.156, 0.094, 0.962, -0.275, -0.002]
+  B: [0.381, 0.192, 0.025, 0.955, -0.297, -0.003]
+  training:
+    T1: [0.52, 0.00, 0.06, 0.962, -0.275, -0.002]
+    T2: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
+    T3: [0.36, -0.10, 0.08, 0.960, -0.280, -0.002]
+# Baseline (paper III.B.4: position thresholds, hard switch), tuned ONCE at position A: each
+# threshold is the tip height (relative to the believed head top) at which the BO's true end
+# happened in oracle runs at A, seeds 1-5, and for screw in baseline runs at A whose screw
+# threshold was out of reach (the tip then rests on the seated screw, the clutch slipping):
+#   move-to-pose: within 0.5 mm of the approach pose (see its condition);
+#   establish contact: the bit first touched the cone 1.9-3.9 mm below the head top
+#     (deeper the nearer the axis it lands), never below -3.87 mm, and the recess floor is
+#     at -4.50 mm: -4.3 mm is crossed only once the bit touches (or a few ms before);
+#   find screw: engaged (on the floor, centred) at -4.45 mm, resting under 10 N at -4.53 mm:
+#     -4.49 mm;
+#   screw: the seated flag came at -12.47 mm, the tip rests on the seated screw at -12.52 mm
+#     (under 35 N): -12.49 mm, the middle of that 50 um window. Shallower ends the BO before
+#     the seat (premature); deeper is never reached and the robot keeps pressing on the seated
+#     screw against the 4 Nm clutch until the BO times out.
+bos:
+  - kind: move_to_pose
+    gains:  # Table I, BO1
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    offset_m: [0.0, 0.0, 0.015]   # 15 mm above the head
+    duration_s: 3.0
+    termination:
+      # 0.5 mm, not touch's 2 mm: establish contact descends from wherever this BO ends, and
+      # the head's conical recess captures the bit only within 3.2 mm of the screw axis, 2 mm
+      # of which the fixture offset may already use.
+      condition: {kind: pose_reached, tolerance_m: 0.0005, tolerance_rad: 0.05, max_speed_m_s: 0.005}
+      baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.0005}
+    timeout_s: 6.0
+  - kind: establish_contact
+    gains:  # Table I, BO2
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    # 10 mm/s, half of touch's: the bit lands on the head's steep cone, whose normal force at
+    # impact is ~1.7x the vertical one (impacts at 20-25 mm/s reached 60-100 N).
+    approach_speed_m_s: 0.01
+    max_travel_m: 0.03
+    termination:
+      learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.0043}
+    timeout_s: 5.0
+  - kind: find_screw
+    gains:
+      # Table I gives BO5 no stiffness. xy 100 N/m: compliant enough that the head's conical
+      # recess (55 deg, steeper than the friction cone) slides the bit to the screw axis from
+      # a landing up to 3.2 mm off (the spring resists with <= 0.32 N against ~1.8 N of slope
+      # force at 10 N), yet it keeps the bit from wandering. z 0: pure force control of the
+      # press. The damping floors (xy 200, z 600 Ns/m, above critical for these springs) slow
+      # the slide down the cone to ~15-25 mm/s, so the bit does not hit the centre hard.
+      # Rotation 50 Nm/rad as BO1/BO2 keeps the bit upright.
+      stiffness: [100, 100, 0, 50, 50, 50]
+      damping: critical
+      min_damping: [200, 200, 600, 0, 0, 0]
+      force_p: 0.5   # Table I
+      force_i: 0.5   # Table I
+    force_n: 10.0       # below the driver's 25 N trigger: align first, do not spin on the cone
+    force_ramp_s: 0.2
+    termination:
+      # No Table II model (the paper could not learn screw-head alignment, Sec. IV.C).
+      condition: {kind: settled, duration_s: 0.4, max_speed_m_s: 0.002}
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.00449}
+    timeout_s: 3.0
+  - kind: screw
+    gains:
+      # Table I gives BO7 no stiffness. z 0: the driver is pushed with a constant force and the
+      # bit follows the screw down (8.3 mm/s) without a position spring pulling it back. xy 500
+      # N/m holds the bit where find-screw centred it (the cone keeps it there). Rotation 50
+      # Nm/rad as BO1/BO2: the driver's reaction torque (0.5 Nm running, 4 Nm at the
+      # clutch) twists the tool by at most 0.08 rad, well inside the wrist's 12 Nm.
+      stiffness: [500, 500, 0, 50, 50, 50]
+      damping: critical
+      min_damping: [0, 0, 40, 0, 0, 0]
+      force_p: 0.5   # Table I
+      force_i: 0.5   # Table I
+    force_n: 35.0       # constant push, 10 N above the 25 N trigger of the driver
+    force_ramp_s: 0.3
+    termination:
+      learned: {model: screw_driving, threshold: 0.90, moving_average: 4}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.01249}
+    timeout_s: 4.0
+blending: {duration_s: 0.5, sharpness: 10.0}
+tank: {initial_j: 1.0, cap_j: null}
+simulation:
+  dt_s: 0.001
+  noise: {joint_torque_nm: 0.02, wrench_force_n: 0.1, wrench_torque_nm: 0.01}
+  # The controller believes the nominal position; the screw stands up to 2 mm away from it
+  # (the head's cone centres the bit from up to 3.2 mm).
+  randomisation: {fixture_offset_m: 0.002, friction: [0.8, 1.0], start_joint_spread_rad: 0.02}
