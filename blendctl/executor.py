@@ -290,9 +290,12 @@ def run_trial(
     current = 0
     blend_start: float | None = None
     pending_check: tuple[int, float] | None = None  # (BO index, switch time) awaiting its true event
+    finished_at: float | None = None  # when the last BO ended (post-roll from there)
     bo_end_times: list[float] = []
     tank_marks = [energy]  # tank level each time a new BO became current
-    n_steps = math.ceil((sum(s.bo.timeout_s for s in slots) + blend.duration_s * n_bos) / dt)
+    n_steps = (
+        math.ceil((sum(s.bo.timeout_s for s in slots) + blend.duration_s * n_bos + sim.post_roll_s) / dt) + 1
+    )
     t = 0.0
 
     def outcome(success: bool, reason: str, detail: str) -> _RunEnded:
@@ -331,7 +334,19 @@ def run_trial(
                     slot.start(t, BOContext(state.position, state.rotation, goal_position, goal_rotation))
                     policy.bo_started(current, slot.bo)
                     log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
-                if t - slot.start_t > slot.bo.timeout_s:
+                if finished_at is not None:  # post-roll after the last BO: judge the process at its end
+                    if t - finished_at >= sim.post_roll_s:
+                        if pending_check is not None:
+                            idx = pending_check[0]
+                            raise outcome(
+                                False,
+                                "premature_transition",
+                                f"BO {idx} ({slots[idx].bo.label}) ended before its true end",
+                            )
+                        if fixture.process_complete(truth):
+                            raise outcome(True, "success", "all BOs ended and the process is complete")
+                        raise outcome(False, "process_not_complete", "all BOs ended but the goal is not met")
+                elif t - slot.start_t > slot.bo.timeout_s:
                     raise outcome(
                         False,
                         "bo_timeout",
@@ -350,7 +365,7 @@ def run_trial(
                 # --- current BO: reference and UFIC wrench (3)-(5) ---------------------------------
                 wrenches[current], ref_position = slot.control(t, state, dt)
                 # --- switching: is the current BO done? --------------------------------------------
-                if blend_start is None:
+                if blend_start is None and finished_at is None:
                     inp = SwitchInput(
                         slot.bo,
                         t - slot.start_t,
@@ -367,30 +382,24 @@ def run_trial(
                         if policy.name != "oracle" and true_end(slot.bo, truth) is False:
                             pending_check = (current, t)
                         if current == n_bos - 1:
-                            if pending_check is not None:
-                                raise outcome(
-                                    False,
-                                    "premature_transition",
-                                    f"last BO ({slot.bo.label}) ended before its true end",
-                                )
-                            if fixture.process_complete(truth):
-                                raise outcome(True, "success", "all BOs ended and the process is complete")
-                            raise outcome(
-                                False, "process_not_complete", "all BOs ended but the goal is not met"
+                            finished_at = t  # the last BO keeps acting during the post-roll
+                            log.event(t, "process_end", post_roll_s=sim.post_roll_s)
+                        else:
+                            nxt = slots[current + 1]
+                            nxt.start(
+                                t, BOContext(state.position, state.rotation, goal_position, goal_rotation)
                             )
-                        nxt = slots[current + 1]
-                        nxt.start(t, BOContext(state.position, state.rotation, goal_position, goal_rotation))
-                        if policy.blends:
-                            blend_start = t
-                            log.event(t, "blend_start", src=current, dst=current + 1)
-                        else:  # hard switch: the next BO takes over at this very step
-                            wrenches[current] = 0.0
-                            current += 1
-                            tank_marks.append(energy)
-                            slot = nxt
-                            policy.bo_started(current, slot.bo)
-                            log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
-                            wrenches[current], ref_position = slot.control(t, state, dt)
+                            if policy.blends:
+                                blend_start = t
+                                log.event(t, "blend_start", src=current, dst=current + 1)
+                            else:  # hard switch: the next BO takes over at this very step
+                                wrenches[current] = 0.0
+                                current += 1
+                                tank_marks.append(energy)
+                                slot = nxt
+                                policy.bo_started(current, slot.bo)
+                                log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
+                                wrenches[current], ref_position = slot.control(t, state, dt)
                 # --- blending (14)-(20): the next BO runs alongside the current one ------------------
                 if blend_start is None:  # a single active BO: w = e_current and f' = f_ctrl,current
                     alpha = 0.0
@@ -464,7 +473,7 @@ def run_trial(
                 reason=end.reason,
                 detail=end.detail,
                 duration_s=t,
-                completion_time_s=t if end.success else None,
+                completion_time_s=finished_at if end.success else None,
                 tank_min_j=float(tank_min),
                 log=str(log_path),
                 bo_end_times_s=bo_end_times,

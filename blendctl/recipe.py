@@ -442,6 +442,12 @@ class Simulation(_Strict):
     nullspace_stiffness_nm_rad: float = Field(
         5.0, ge=0, description="Null-space posture stiffness towards the start configuration [Nm/rad]."
     )
+    post_roll_s: float = Field(
+        0.5,
+        ge=0,
+        description="After the last BO ends the controller keeps running it this long [s]; the log covers "
+        "the end of the process and the success check is made at the end of the post-roll.",
+    )
     max_contact_force_n: float = Field(
         150.0, gt=0, description="The run stops as a controller fault above this true contact force [N]."
     )

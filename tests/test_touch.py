@@ -42,7 +42,10 @@ def test_touch_succeeds_reaches_the_approach_pose_and_makes_contact(
     i = int(np.searchsorted(run.t_s, t_end_move))
     assert np.linalg.norm(run.fields["pqm"][i, :3] - target) < 0.002
     # The oracle ended establish-contact when the true contact force passed 1 N: the tip is on the surface.
-    assert run.events[-2]["kind"] == "bo_end" and run.events[-2]["index"] == 1
+    kinds = [e["kind"] for e in run.events]
+    assert kinds[-3:] == ["bo_end", "process_end", "success"] and run.events[-3]["index"] == 1
+    # During the post-roll establish-contact keeps pressing: the surface pushes back on the tool.
+    assert run.fields["wrench_true"][-1, 2] > 1.0
     assert abs(run.fields["pqm"][-1, 2] - goal[2]) < 0.0005
 
 
