@@ -265,7 +265,8 @@ def run_trial(
     goal_rotation = quat_to_matrix(pose.quaternion_wxyz())
     true_feature = goal_position + np.asarray(setup.fixture_offset_m)
 
-    world = build_world(recipe.tool, recipe.fixture, true_feature, setup.friction, dt)
+    tool_yaw = math.atan2(goal_rotation[1, 0], goal_rotation[0, 0])  # tool x axis about base z
+    world = build_world(recipe.tool, recipe.fixture, true_feature, setup.friction, dt, tool_yaw)
     model, data, fixture = world.model, world.data, world.fixture
     tool_mass = world.tool.mass_kg
     dyn = PandaDynamics(world.urdf_xml)

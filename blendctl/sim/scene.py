@@ -82,8 +82,19 @@ def _add_tool_geoms(spec: mujoco.MjSpec, tool: Tool, friction: float) -> None:
         geom.rgba = np.array([0.8, 0.5, 0.2, 1.0])
 
 
-def build_world(tool_name: str, fixture_name: str, feature_xyz: F64, friction: float, dt_s: float) -> World:
-    """Compile the scene with the fixture's feature at ``feature_xyz`` (its true position)."""
+def build_world(
+    tool_name: str,
+    fixture_name: str,
+    feature_xyz: F64,
+    friction: float,
+    dt_s: float,
+    feature_yaw_rad: float | None = None,
+) -> World:
+    """Compile the scene with the fixture's feature at ``feature_xyz`` (its true position).
+
+    Args:
+        feature_yaw_rad: Yaw of the fixture about base z [rad]; None keeps the fixture's default.
+    """
     tool = TOOLS[tool_name]
     urdf = panda_urdf_with_tool(tool)
     spec = mujoco.MjSpec.from_string(urdf)
@@ -114,6 +125,8 @@ def build_world(tool_name: str, fixture_name: str, feature_xyz: F64, friction: f
     table.group = FIXTURE_GROUP
     _add_tool_geoms(spec, tool, friction)
     fixture = make_fixture(fixture_name)
+    if feature_yaw_rad is not None:
+        fixture.yaw_rad = feature_yaw_rad
     fixture.add_to(spec, np.asarray(feature_xyz, dtype=float), friction, CONTACT_SOLREF)
     model = spec.compile()
     data = mujoco.MjData(model)
