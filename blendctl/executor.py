@@ -21,7 +21,9 @@ in every case the MCAP log is closed with a last event saying how it ended.
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
+import threading
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -156,6 +158,34 @@ class SensorNoise:
         sample = self._block[self._i]
         self._i += 1
         return sample[:7], sample[7:]
+
+
+class _InterruptLatch:
+    """Defers Ctrl-C (SIGINT) to a safe point of the control loop.
+
+    A KeyboardInterrupt raised at an arbitrary bytecode can land inside a compiled kernel's
+    call and surface as a SystemError; instead the handler only records the request and the
+    loop raises KeyboardInterrupt between two steps. A second Ctrl-C interrupts at once.
+    Only installed in the main thread (signal handlers cannot be set elsewhere).
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: object = None
+
+    def __enter__(self) -> _InterruptLatch:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: object) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc: object) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)  # type: ignore[arg-type]
 
 
 class _RunEnded(Exception):  # noqa: N818 - control flow, not an error
@@ -303,9 +333,11 @@ def run_trial(
         return _RunEnded(success, reason, detail)
 
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    with RunLogWriter(log_path, metadata, fields) as log:
+    with _InterruptLatch() as interrupt, RunLogWriter(log_path, metadata, fields) as log:
         try:
             for k in range(n_steps):
+                if interrupt.requested:
+                    raise KeyboardInterrupt
                 t = k * dt
                 # --- sense: proprioception only ---------------------------------------------
                 q = data.qpos[:7].copy()
