@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -11,7 +12,8 @@ from typing import Any
 import pytest
 import yaml
 
-from blendctl.recipe import recipes_dir
+from blendctl.executor import TrialSetup
+from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
 
 CLI = [sys.executable, "-m", "blendctl.cli"]
@@ -63,3 +65,25 @@ def test_provoked_failure(name: str, mutate: Any, method: str, reason: str, tmp_
     assert result["success"] is False and result["reason"] == reason, result
     last = read_run(result["log"]).events[-1]
     assert last["kind"] == "failure" and last["reason"] == reason
+
+
+def test_fixture_beyond_the_search_radius_times_out_the_search(tmp_path: Path) -> None:
+    data = yaml.safe_load((recipes_dir() / "usb.yaml").read_text(encoding="utf-8"))
+    search = next(bo for bo in data["bos"] if bo["kind"] == "find_socket")
+    data["simulation"]["randomisation"]["fixture_offset_m"] = 0.012
+    recipe = tmp_path / "far.yaml"
+    recipe.write_text(yaml.safe_dump(data), encoding="utf-8")
+    seed = 4  # draws an 11.7 mm offset: beyond the spiral's reach, still on the socket housing
+    offset = TrialSetup.draw(load_recipe(recipe), seed).fixture_offset_m
+    assert math.hypot(*offset) > search["max_radius_m"] + 0.003
+    proc = subprocess.run(
+        [*CLI, "run", str(recipe), "--pos", "A", "--seed", str(seed), "--log-dir", str(tmp_path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["reason"] == "bo_timeout" and "find_socket" in result["detail"], result
+    assert read_run(result["log"]).events[-1]["reason"] == "bo_timeout"
