@@ -23,6 +23,15 @@ from blendctl.state import F64
 
 TOOL_GROUP = 1
 CONTACT_SOLREF = (0.004, 1.0)  # stiffer than MuJoCo's default 0.02: ~10 um penetration (SPEC.md)
+CCD_TOLERANCE_M = 1e-9
+"""Convergence tolerance of MuJoCo's convex collider (default 1e-6) [m].
+
+The fixtures' clearances are tens of um. With the default, cylinder-box pairs (a peg sliding
+over a top surface or entering a bore at 15-35 um clearance) return wrong normals and depths
+(measured: spurious contact forces of 300-900 N, pegs stuck in the mouth); 1e-9 removes them.
+"""
+CCD_ITERATIONS = 100
+"""Iteration cap of the convex collider (default 35) [-]."""
 
 
 @dataclass
@@ -102,6 +111,8 @@ def build_world(
     spec.option.timestep = dt_s
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.ccd_tolerance = CCD_TOLERANCE_M
+    spec.option.ccd_iterations = CCD_ITERATIONS
     for joint in spec.joints:
         joint.armature = 0.0
         joint.damping = np.zeros_like(joint.damping)

@@ -1,0 +1,110 @@
+# peg-ht: paper Experiment I with the high-tolerance peg (Ø3 mm, 30.85 mm long, clearance
+# < 0.07 mm; hole Ø3.07 mm, 20 mm deep, 1 mm x 45 deg chamfer: blendctl/sim/fixtures/peg.py).
+# BO sequence of Sec. III.B.1: move-to-pose, establish contact, find hole, insert.
+#
+# Baseline thresholds (termination.baseline) were set once from the geometry and checked with one
+# run at position A (`blendctl run peg-ht --pos A --switch baseline --seed 1`), which succeeded at
+# the first try, so none was changed: contact when the tip is 0.2 mm above the believed surface,
+# hole found when it has dropped 0.5 mm below it (into the 1 mm chamfer), inserted 19.2 mm below it
+# (within the fixture's 1 mm band above the 20 mm floor). The fixture's height is known exactly;
+# only its xy position is uncertain, so z thresholds are meaningful.
+name: peg-ht
+description: High-tolerance peg-in-hole (Ø3 mm, 0.07 mm clearance) with spiral search and insertion.
+tool: peg_3mm
+fixture: peg_hole_3mm
+positions:
+  # Paper Sec. III.B: x_A, x_B = hole-mouth position [m] + vector part of the tool-down quaternion.
+  A: [0.465, -0.156, 0.094, 0.962, -0.275, -0.002]
+  B: [0.381, 0.192, 0.025, 0.955, -0.297, -0.003]
+  training:  # >= 2 cm from A and B; heights >= 22 mm so the hole and its floor fit above the table
+    T1: [0.52, 0.00, 0.06, 0.962, -0.275, -0.002]
+    T2: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
+    T3: [0.36, -0.10, 0.08, 0.960, -0.280, -0.002]
+bos:
+  - kind: move_to_pose
+    gains:  # Table I, BO1
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    offset_m: [0.0, 0.0, 0.015]   # 15 mm above the believed hole mouth
+    duration_s: 3.0
+    termination:
+      condition: {kind: pose_reached, tolerance_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.01}
+      baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.002}
+    timeout_s: 6.0
+  - kind: establish_contact
+    gains:  # Table I, BO2
+      stiffness: [700, 700, 700, 50, 50, 50]
+      damping: critical
+      force_p: 0.5
+      force_i: 0.5
+    approach_speed_m_s: 0.01
+    max_travel_m: 0.03
+    termination:
+      learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: 0.0002}
+    timeout_s: 5.0
+  - kind: find_hole
+    # Table I, BO4. z is force-controlled (K_z = 0), so critical damping gives D_z = 0: the floor
+    # of 1000 Ns/m keeps the drop into the chamfer slow (2 N / 1000 Ns/m = 2 mm/s), so the peg is
+    # at most ~1.5 mm deep when the blend into insert has lowered the 50 Nm/rad tilt stiffness
+    # (deeper, the pose's 0.004-0.006 rad tilt no longer fits the bore and it jams).
+    # force_integral_limit 0.3 N: (5) also acts in x and y with f_d = 0, where it opposes the sliding
+    # friction; an unbounded integral would stall the spiral.
+    gains:
+      stiffness: [700, 700, 0, 50, 50, 50]
+      damping: critical
+      min_damping: [0, 0, 1000, 0, 0, 0]
+      force_p: 0.5
+      force_i: 0.5
+      force_integral_limit: 0.3
+    # 2 N press: enough for a clear contact (> 1 N), small so the friction lag of the tip behind
+    # the 700 N/m spiral reference ((1.5 mu f + 0.3 N) / K, 1-2.5 mm) stays well below the
+    # spiral's reach (with 3 N and a 1 N bound, the baseline missed a 2.9 mm offset at B once).
+    # Pitch 1 mm < the 2 mm capture diameter of the chamfer; 6 mm radius covers the 3 mm offsets.
+    force_n: 2.0
+    force_ramp_s: 0.3
+    pitch_m: 0.001
+    speed_m_s: 0.004
+    max_radius_m: 0.006
+    termination:
+      learned: {model: find_hole, threshold: 0.90, moving_average: 2}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.0005}
+    timeout_s: 40.0
+  - kind: insert
+    # BO6 has no stiffness in Table I. Chosen: xy 200 N/m, a soft centring spring (a 1 mm offset
+    # of the start from the hole axis costs 0.2 N of wall load); z 0, pure force control of
+    # force_n with a 1000 Ns/m damping floor (8 N -> at most 8 mm/s, no impact at the floor);
+    # rotation 5 Nm/rad so the peg can straighten into the vertical bore from the pose's
+    # 0.004-0.006 rad tilt with ~0.02 Nm (50 Nm/rad would wedge it between the walls).
+    # Wiggle 0.002 rad at 0.5 Hz: about the tilt the bore allows at full depth; faster or larger
+    # wiggles drive the peg's rotational inertia into the walls (impacts of tens of N).
+    gains:
+      stiffness: [200, 200, 0, 5, 5, 5]
+      damping: critical
+      min_damping: [0, 0, 1000, 0, 0, 0]
+      force_p: 0.5
+      force_i: 0.5
+    force_n: 8.0
+    force_ramp_s: 0.3
+    depth_m: 0.020
+    wiggle: {amplitude_rad: 0.002, frequency_hz: 0.5}
+    termination:
+      learned: {model: insert, threshold: 0.80, moving_average: 8}  # Table II
+      baseline: {axis: z, relative_to: position, op: below, value_m: -0.0192}
+    timeout_s: 15.0
+blending: {duration_s: 0.5, sharpness: 10.0}
+# Paper Fig. 5: E_tank(0) = 1 J, no cap; it holds. Measured (10 trials x A/B x oracle/baseline):
+# the low point, 0.53-0.67 J left, is always in move-to-pose (the arm's kinetic energy, given back
+# as it brakes); the spiral under contact drains at most 0.035 J (friction work) and the insertion
+# at most 0.021 J (f_d times depth against damping and wall friction).
+tank: {initial_j: 1.0, cap_j: null}
+simulation:
+  dt_s: 0.001
+  noise: {joint_torque_nm: 0.02, wrench_force_n: 0.1, wrench_torque_nm: 0.01}
+  # Fixture xy offset up to 3 mm: beyond the 1 mm capture radius of the chamfer, so the spiral
+  # has real work. Friction 0.3-0.5: machined steel peg in a steel/aluminium block, dry to lightly
+  # oiled. At mu >= ~0.7 the 700 N/m spiral cannot pull the pressed peg free (friction plus the
+  # force loop's opposition exceed K times the spiral radius) and find_hole times out.
+  randomisation: {fixture_offset_m: 0.003, friction: [0.3, 0.5], start_joint_spread_rad: 0.02}
