@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from blendctl.sim.contacts import contact_wrench, geom_mask
 from blendctl.sim.fixtures import make_fixture
 from blendctl.sim.fixtures.base import FIXTURE_GROUP, Fixture
 from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME, TORQUE_LIMITS_NM, panda_urdf_with_tool
@@ -47,34 +48,19 @@ class World:
     tool_geom_ids: frozenset[int]
     fixture_geom_ids: frozenset[int]
 
+    def __post_init__(self) -> None:
+        self._tool_mask = geom_mask(self.model, self.tool_geom_ids)
+        self._fixture_mask = geom_mask(self.model, self.fixture_geom_ids)
+
     def true_contact_wrench(self) -> tuple[F64, float]:
         """Wrench of all contacts on the tool, acting on the robot, at the tool tip (base frame).
 
         Returns:
             ((6,) [N, Nm] force and moment about the tip point, normal force on the fixture [N]).
         """
-        model, data = self.model, self.data
-        tip = data.xpos[self.tip_body_id]
-        wrench = np.zeros(6)
-        normal_fixture = 0.0
-        local = np.zeros(6)
-        for i in range(data.ncon):
-            con = data.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if g1 in self.tool_geom_ids:
-                sign = -1.0  # the contact force acts on geom2 along +normal: geom1 gets the opposite
-            elif g2 in self.tool_geom_ids:
-                sign = 1.0
-            else:
-                continue
-            mujoco.mj_contactForce(model, data, i, local)
-            frame = con.frame.reshape(3, 3)
-            force = sign * (frame.T @ local[:3])
-            wrench[:3] += force
-            wrench[3:] += np.cross(con.pos - tip, force)
-            if (g1 if sign > 0 else g2) in self.fixture_geom_ids:
-                normal_fixture += local[0]
-        return wrench, normal_fixture
+        return contact_wrench(
+            self.data, self._tool_mask, ~self._tool_mask, self._fixture_mask, self.data.xpos[self.tip_body_id]
+        )
 
 
 def _add_tool_geoms(spec: mujoco.MjSpec, tool: Tool, friction: float) -> None:

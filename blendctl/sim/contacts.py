@@ -1,0 +1,101 @@
+"""Contact forces read from the MuJoCo solver: the ground truth the controller never sees.
+
+With elliptic friction cones the force of contact i is ``efc_force[efc_address_i : + dim_i]``
+in its contact frame (normal first), exactly what ``mj_contactForce`` returns; MuJoCo's
+convention is that this force acts on geom2 (and its opposite on geom1). The sum runs in a
+compiled loop because it is evaluated every control step over tens of contacts.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numba import njit, types
+
+from blendctl.state import F64
+
+_V = types.float64[::1]
+_B = types.boolean[::1]
+_IA = types.int32[:]  # strided views into MuJoCo's contact structs
+_MA = types.float64[:, :]
+
+
+def geom_mask(model: mujoco.MjModel, geom_ids: frozenset[int] | set[int]) -> np.ndarray:
+    """Boolean lookup (ngeom,) that is True for ``geom_ids``."""
+    mask = np.zeros(model.ngeom, dtype=np.bool_)
+    mask[list(geom_ids)] = True
+    return mask
+
+
+def contact_wrench(
+    data: mujoco.MjData, on: np.ndarray, by: np.ndarray, normal_by: np.ndarray, point: F64
+) -> tuple[F64, float]:
+    """Wrench on the geoms of mask ``on`` from contacts with geoms of mask ``by``, about ``point``.
+
+    Returns:
+        ((6,) force [N] and moment about ``point`` [Nm] in the world frame, sum of the normal
+        forces of those contacts whose other geom is in ``normal_by`` [N]).
+    """
+    if data.ncon == 0:
+        return np.zeros(6), 0.0
+    con = data.contact
+    return _sum_contacts(
+        con.geom1,
+        con.geom2,
+        con.efc_address,
+        con.dim,
+        con.frame,
+        con.pos,
+        data.efc_force,
+        on,
+        by,
+        normal_by,
+        np.ascontiguousarray(point, dtype=np.float64),
+    )
+
+
+@njit(types.Tuple((_V, types.float64))(_IA, _IA, _IA, _IA, _MA, _MA, _V, _B, _B, _B, _V), cache=True)
+def _sum_contacts(
+    geom1: np.ndarray,
+    geom2: np.ndarray,
+    efc_address: np.ndarray,
+    dim: np.ndarray,
+    frame: np.ndarray,
+    pos: np.ndarray,
+    efc_force: np.ndarray,
+    on: np.ndarray,
+    by: np.ndarray,
+    normal_by: np.ndarray,
+    point: np.ndarray,
+) -> tuple[np.ndarray, float]:  # pragma: no cover - compiled
+    """See :func:`contact_wrench`."""
+    wrench = np.zeros(6)
+    normal = 0.0
+    for i in range(geom1.shape[0]):
+        g1, g2 = geom1[i], geom2[i]
+        if on[g1] and by[g2]:
+            sign, other = -1.0, g2  # geom1 receives the opposite of the force on geom2
+        elif on[g2] and by[g1]:
+            sign, other = 1.0, g1
+        else:
+            continue
+        adr = efc_address[i]
+        if adr < 0:
+            continue
+        n = min(dim[i], 3)
+        f0 = efc_force[adr]
+        f1 = efc_force[adr + 1] if n > 1 else 0.0
+        f2 = efc_force[adr + 2] if n > 2 else 0.0
+        fx = sign * (frame[i, 0] * f0 + frame[i, 3] * f1 + frame[i, 6] * f2)
+        fy = sign * (frame[i, 1] * f0 + frame[i, 4] * f1 + frame[i, 7] * f2)
+        fz = sign * (frame[i, 2] * f0 + frame[i, 5] * f1 + frame[i, 8] * f2)
+        r0, r1, r2 = pos[i, 0] - point[0], pos[i, 1] - point[1], pos[i, 2] - point[2]
+        wrench[0] += fx
+        wrench[1] += fy
+        wrench[2] += fz
+        wrench[3] += r1 * fz - r2 * fy
+        wrench[4] += r2 * fx - r0 * fz
+        wrench[5] += r0 * fy - r1 * fx
+        if normal_by[other]:
+            normal += f0
+    return wrench, normal
