@@ -1,35 +1,45 @@
 """Loop benchmark: closed-loop step time vs. the bare MuJoCo step of the same scene.
 
-Usage: python scripts/bench_loop.py [PROCESS ...] [--pos A] [--seed 1] [--method oracle]
+Usage: python scripts/bench_loop.py [PROCESS ...] [--pos A] [--seed 1] [--method oracle] [--repeat 3]
 
-For each process it runs one full trial with MCAP logging on (to a temporary folder) and,
-in the same run, times ``mj_step`` alone on the same compiled scene. It prints the
-closed-loop step time, the bare step time, their ratio and the real-time factor
-(simulated seconds per wall-clock second). Ratios measured in one run are what to compare:
-the machine is shared and absolute times drift.
+For each process it runs full trials with MCAP logging on (to a temporary folder) and, in the
+same run, times the physics alone. Columns:
+
+* ``loop``: wall time per control step of the whole closed loop (sensing, pinocchio, PQMs,
+  switching, UFIC, blending, tank, logging and the physics step), median over the repeats;
+* ``physics``: wall time of ``mj_step`` itself inside that loop (contacts included), from one
+  extra instrumented trial;
+* ``bare``: ``mj_step`` on the same compiled scene with the robot held in free space;
+* ``ratio``: loop / bare, and the real-time factor RTF = simulated time / wall time (median;
+  ``best`` is the fastest repeat).
+
+Ratios measured in one run are what to compare: the machine is shared and absolute times
+drift by tens of percent between runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from blendctl.executor import READY_Q, TrialSetup, run_trial
-from blendctl.recipe import load_recipe, resolve_process
+import blendctl.executor as executor
+from blendctl.executor import READY_Q, TrialResult, TrialSetup, run_trial
+from blendctl.recipe import Recipe, load_recipe, resolve_process
 from blendctl.sim.scene import build_world
 
 
-def bare_step_us(process: str, position: str, seed: int, n_steps: int = 5000) -> float:
+def bare_step_us(recipe: Recipe, position: str, seed: int, n_steps: int = 5000) -> float:
     """Mean wall time of ``mj_step`` [us] on the trial's scene, the robot held by gravity compensation."""
-    recipe = load_recipe(resolve_process(process))
     setup = TrialSetup.draw(recipe, seed)
-    pose = recipe.positions.get(position)
-    feature = np.asarray(pose.xyz_m) + np.asarray(setup.fixture_offset_m)
+    feature = np.asarray(recipe.positions.get(position).xyz_m) + np.asarray(setup.fixture_offset_m)
     world = build_world(recipe.tool, recipe.fixture, feature, setup.friction, recipe.simulation.dt_s)
     model, data = world.model, world.data
     data.qpos[:7] = READY_Q
@@ -41,39 +51,64 @@ def bare_step_us(process: str, position: str, seed: int, n_steps: int = 5000) ->
     return (time.perf_counter() - t0) / n_steps * 1e6
 
 
+def in_loop_physics_us(trial: Callable[[], TrialResult]) -> float:
+    """Mean wall time of ``mj_step`` [us] inside one closed-loop trial (an instrumented run)."""
+    total = [0.0, 0]
+    step = mujoco.mj_step
+
+    def timed(model: Any, data: Any) -> None:
+        t0 = time.perf_counter()
+        step(model, data)
+        total[0] += time.perf_counter() - t0
+        total[1] += 1
+
+    executor.mujoco.mj_step = timed  # type: ignore[attr-defined]
+    try:
+        trial()
+    finally:
+        executor.mujoco.mj_step = step  # type: ignore[attr-defined]
+    return total[0] / max(total[1], 1) * 1e6
+
+
 def main() -> None:
     """Run the benchmark and print one line per process."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("processes", nargs="*", default=["touch"])
     parser.add_argument("--pos", default="A")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--method", default="oracle")
+    parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    head = ("process", "steps", "loop us/step", "mj_step us", "ratio", "RTF")
-    print(f"{head[0]:12s} {head[1]:>7s} {head[2]:>13s} {head[3]:>11s} {head[4]:>7s} {head[5]:>7s}  outcome")
+    head = ("process", "steps", "loop us", "physics us", "bare us", "ratio", "RTF", "best")
+    print(
+        f"{head[0]:12s} {head[1]:>6s} {head[2]:>8s} {head[3]:>10s} {head[4]:>8s} {head[5]:>6s} "
+        f"{head[6]:>6s} {head[7]:>6s}  outcome"
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        # Warm-up: the first trial of a process loads the compiled kernels (numba disk cache,
-        # or compiles them on a fresh install); every later trial runs at the steady rate.
-        warm = resolve_process("touch")
-        t0 = time.perf_counter()
-        run_trial(
-            load_recipe(warm), warm.read_text(encoding="utf-8"), "A", "oracle", 0, Path(tmp) / "warm.mcap"
-        )
-        print(f"(warm-up trial incl. kernel load/compile: {time.perf_counter() - t0:.2f} s)")
         for process in args.processes:
             path = resolve_process(process)
             recipe = load_recipe(path)
             text = path.read_text(encoding="utf-8")
-            t0 = time.perf_counter()
-            result = run_trial(recipe, text, args.pos, args.method, args.seed, Path(tmp) / f"{process}.mcap")
-            wall = time.perf_counter() - t0
+
+            def trial(recipe: Recipe = recipe, text: str = text, process: str = process) -> TrialResult:
+                log = Path(tmp) / f"{process}.mcap"
+                return run_trial(recipe, text, args.pos, args.method, args.seed, log)
+
+            result = trial()  # warm-up: fixture imports, caches
             steps = round(result.duration_s / recipe.simulation.dt_s) + 1
-            loop_us = wall / steps * 1e6
-            bare_us = bare_step_us(process, args.pos, args.seed)
-            rtf = result.duration_s / wall
-            ratio = loop_us / bare_us
-            cols = f"{process:12s} {steps:7d} {loop_us:13.1f} {bare_us:11.1f} {ratio:7.1f} {rtf:7.1f}x"
-            print(f"{cols}  {result.reason}")
+            walls = []
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                trial()
+                walls.append(time.perf_counter() - t0)
+            loop_us = statistics.median(walls) / steps * 1e6
+            physics_us = in_loop_physics_us(trial)
+            bare_us = bare_step_us(recipe, args.pos, args.seed)
+            rtf, best = result.duration_s / statistics.median(walls), result.duration_s / min(walls)
+            print(
+                f"{process:12s} {steps:6d} {loop_us:8.1f} {physics_us:10.1f} {bare_us:8.1f} "
+                f"{loop_us / bare_us:6.1f} {rtf:5.1f}x {best:5.1f}x  {result.reason}"
+            )
 
 
 if __name__ == "__main__":
