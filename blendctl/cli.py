@@ -156,7 +156,7 @@ def run(
         raise _fail(exc) from None
     if not as_json:
         table = Table(title=f"{recipe.name} at {pos}, {switch.value} switching")
-        for col in ("seed", "outcome", "reason", "duration [s]", "tank min [J]", "log"):
+        for col in ("seed", "outcome", "reason", "duration \\[s]", "tank min [J]", "log"):
             table.add_column(col)
         for r in results:
             mark = "[green]success[/]" if r.success else "[red]failure[/]"
