@@ -291,14 +291,17 @@ class FindScrew(_BOBase):
     force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pressing force [s].")
 
 
-class Insert(_BOBase):
+class _PushIn(_BOBase):
+    force_n: float = Field(gt=0, description="Pushing force along -z [N].")
+    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pushing force [s].")
+    depth_m: float = Field(gt=0, description="Nominal depth of the reference below the position [m].")
+    wiggle: _Wiggle = Field(description="Orientation wiggle while pushing in.")
+
+
+class Insert(_PushIn):
     """BO6: peg insertion with wiggling."""
 
     kind: Literal["insert"]
-    force_n: float = Field(gt=0, description="Pushing force along -z [N].")
-    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pushing force [s].")
-    depth_m: float = Field(gt=0, description="Nominal insertion depth below the position [m].")
-    wiggle: _Wiggle = Field(description="Orientation wiggle while inserting.")
 
 
 class Screw(_BOBase):
@@ -309,14 +312,10 @@ class Screw(_BOBase):
     force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pushing force [s].")
 
 
-class Plug(_BOBase):
+class Plug(_PushIn):
     """BO8: force-driven plugging with wiggling."""
 
     kind: Literal["plug"]
-    force_n: float = Field(gt=0, description="Pushing force along -z [N].")
-    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pushing force [s].")
-    depth_m: float = Field(gt=0, description="Nominal plug depth below the position [m].")
-    wiggle: _Wiggle = Field(description="Orientation wiggle while plugging.")
 
 
 class Unplug(_BOBase):

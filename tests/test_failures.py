@@ -19,6 +19,21 @@ from blendctl.runlog import read_run
 CLI = [sys.executable, "-m", "blendctl.cli"]
 
 
+def _run_failing(recipe: Path, log_dir: Path, *options: str) -> dict[str, Any]:
+    """``blendctl run RECIPE --pos A ... --json``: assert exit 1 without a traceback; the trial's JSON."""
+    proc = subprocess.run(
+        [*CLI, "run", str(recipe), "--pos", "A", *options, "--log-dir", str(log_dir), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stdout + proc.stderr
+    result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert result["success"] is False
+    return result
+
+
 def _touch() -> dict[str, Any]:
     return yaml.safe_load((recipes_dir() / "touch.yaml").read_text(encoding="utf-8"))
 
@@ -53,16 +68,8 @@ def test_provoked_failure(name: str, mutate: Any, method: str, reason: str, tmp_
     mutate(data)
     recipe = tmp_path / f"{name}.yaml"
     recipe.write_text(yaml.safe_dump(data), encoding="utf-8")
-    proc = subprocess.run(
-        [*CLI, "run", str(recipe), "--pos", "A", "--switch", method, "--log-dir", str(tmp_path), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode == 1, proc.stderr[-2000:]
-    assert "Traceback" not in proc.stdout + proc.stderr
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
-    assert result["success"] is False and result["reason"] == reason, result
+    result = _run_failing(recipe, tmp_path, "--switch", method)
+    assert result["reason"] == reason, result
     last = read_run(result["log"]).events[-1]
     assert last["kind"] == "failure" and last["reason"] == reason
 
@@ -76,14 +83,6 @@ def test_fixture_beyond_the_search_radius_times_out_the_search(tmp_path: Path) -
     seed = 4  # draws an 11.7 mm offset: beyond the spiral's reach, still on the socket housing
     offset = TrialSetup.draw(load_recipe(recipe), seed).fixture_offset_m
     assert math.hypot(*offset) > search["max_radius_m"] + 0.003
-    proc = subprocess.run(
-        [*CLI, "run", str(recipe), "--pos", "A", "--seed", str(seed), "--log-dir", str(tmp_path), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 1, proc.stderr[-2000:]
-    assert "Traceback" not in proc.stdout + proc.stderr
-    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    result = _run_failing(recipe, tmp_path, "--seed", str(seed))
     assert result["reason"] == "bo_timeout" and "find_socket" in result["detail"], result
     assert read_run(result["log"]).events[-1]["reason"] == "bo_timeout"

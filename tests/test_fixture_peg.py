@@ -12,7 +12,7 @@ from blendctl.executor import run_trial
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.sim.fixtures.peg import PegHole, PegHole3mm, PegHole6mm
 from blendctl.sim.robot import TIP_FRAME
-from blendctl.sim.scene import CONTACT_SOLREF
+from blendctl.sim.scene import CONTACT_SOLREF, configure
 
 FEATURE = np.array([0.4, 0.0, 0.03])  # hole mouth [m]
 PEG_MASS_KG = 2.0  # about the Panda's translational Cartesian inertia at the tool tip [kg]
@@ -24,10 +24,7 @@ def _peg_scene(
 ) -> tuple[mujoco.MjModel, mujoco.MjData]:
     """The fixture and a peg on x/y/z slide joints (no tilt), its tip 0.5 mm above the mouth plane."""
     spec = mujoco.MjSpec()
-    spec.option.timestep = 0.001
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    configure(spec, 0.001)
     hole.add_to(spec, FEATURE, FRICTION, CONTACT_SOLREF)
     body = spec.worldbody.add_body()
     body.name = TIP_FRAME

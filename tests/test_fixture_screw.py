@@ -19,6 +19,7 @@ from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.sim.fixtures import make_fixture
 from blendctl.sim.fixtures.screw import TRIGGER_FORCE_N, ScrewFixture
 from blendctl.sim.robot import TIP_FRAME, TOOL_LINK
+from blendctl.sim.scene import configure
 
 FEATURE_XYZ = np.array([0.4, 0.0, 0.05])
 BIT_MASS_KG = 2.0
@@ -37,10 +38,7 @@ class BitScene:
             raise TypeError(fixture_name)
         self.fixture = fixture
         spec = mujoco.MjSpec()
-        spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-        spec.option.timestep = 0.001
-        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-        spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+        configure(spec, 0.001)
         fixture.add_to(spec, FEATURE_XYZ, friction, SOLREF)
         tool = spec.worldbody.add_body()
         tool.name = TOOL_LINK

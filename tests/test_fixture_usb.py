@@ -18,7 +18,7 @@ from blendctl.executor import run_trial
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.sim.fixtures.base import FIXTURE_GROUP
 from blendctl.sim.fixtures.usb import FULL_DEPTH_M, SOCKET_YAW_RAD, TAB_DEPTH_M, UsbSocket
-from blendctl.sim.scene import CONTACT_SOLREF, build_world
+from blendctl.sim.scene import CONTACT_SOLREF, build_world, configure
 from blendctl.sim.tools import TOOLS
 
 FEATURE = np.array([0.40, 0.0, 0.05])
@@ -42,10 +42,7 @@ def plug_scene(
     probes below apply every force themselves.
     """
     spec = mujoco.MjSpec()
-    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-    spec.option.timestep = DT_S
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    configure(spec, DT_S)
     spec.option.gravity = np.zeros(3)
     socket = UsbSocket()
     socket.add_to(spec, FEATURE, 0.4, CONTACT_SOLREF)

@@ -63,6 +63,20 @@ class World:
         )
 
 
+def configure(spec: mujoco.MjSpec, dt_s: float) -> None:
+    """Simulation options of every blendctl scene (also for small test scenes of a fixture).
+
+    dt, ``implicitfast`` integration, elliptic friction cones, the collider precision the
+    fixtures' clearances need, and inertia from explicit inertials only.
+    """
+    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
+    spec.option.timestep = dt_s
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.ccd_tolerance = CCD_TOLERANCE_M
+    spec.option.ccd_iterations = CCD_ITERATIONS
+
+
 def _add_tool_geoms(spec: mujoco.MjSpec, tool: Tool, friction: float) -> None:
     body = spec.body(TIP_FRAME)
     for i, g in enumerate(tool.geoms):
@@ -93,12 +107,7 @@ def build_world(
     tool = TOOLS[tool_name]
     urdf = panda_urdf_with_tool(tool)
     spec = mujoco.MjSpec.from_string(urdf)
-    spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
-    spec.option.timestep = dt_s
-    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    spec.option.ccd_tolerance = CCD_TOLERANCE_M
-    spec.option.ccd_iterations = CCD_ITERATIONS
+    configure(spec, dt_s)
     for joint in spec.joints:
         joint.armature = 0.0
         joint.damping = np.zeros_like(joint.damping)
