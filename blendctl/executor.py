@@ -24,6 +24,7 @@ import math
 import signal
 import subprocess
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -99,6 +100,8 @@ class TrialResult:
     bo_end_times_s: list[float] = field(default_factory=list)
     bo_tank_change_j: list[float] = field(default_factory=list)
     """Net tank energy change while each BO was current [J] (negative: the BO drained it)."""
+    loop_wall_s: float = 0.0
+    """Wall-clock time of the control loop alone (scene building and log closing excluded) [s]."""
 
     def to_json(self) -> dict[str, object]:
         """JSON-ready dict."""
@@ -329,11 +332,9 @@ def run_trial(
     )
     t = 0.0
 
-    def outcome(success: bool, reason: str, detail: str) -> _RunEnded:
-        return _RunEnded(success, reason, detail)
-
     log_path.parent.mkdir(parents=True, exist_ok=True)
     with _InterruptLatch() as interrupt, RunLogWriter(log_path, metadata, fields) as log:
+        loop_start = time.perf_counter()
         try:
             for k in range(n_steps):
                 if interrupt.requested:
@@ -352,9 +353,9 @@ def run_trial(
                 wrench_true, normal_force = world.true_contact_wrench()
                 truth = fixture.flags(model, data, normal_force)
                 if not math.isfinite(float(q.sum()) + float(dq.sum())):
-                    raise outcome(False, "controller_fault", "NaN in the joint state")
+                    raise _RunEnded(False, "controller_fault", "NaN in the joint state")
                 if normal_force > sim.max_contact_force_n:
-                    raise outcome(
+                    raise _RunEnded(
                         False,
                         "controller_fault",
                         f"contact force {normal_force:.0f} N above the {sim.max_contact_force_n:.0f} N limit",
@@ -371,16 +372,18 @@ def run_trial(
                     if t - finished_at >= sim.post_roll_s:
                         if pending_check is not None:
                             idx = pending_check[0]
-                            raise outcome(
+                            raise _RunEnded(
                                 False,
                                 "premature_transition",
                                 f"BO {idx} ({slots[idx].bo.label}) ended before its true end",
                             )
                         if fixture.process_complete(truth):
-                            raise outcome(True, "success", "all BOs ended and the process is complete")
-                        raise outcome(False, "process_not_complete", "all BOs ended but the goal is not met")
+                            raise _RunEnded(True, "success", "all BOs ended and the process is complete")
+                        raise _RunEnded(
+                            False, "process_not_complete", "all BOs ended but the goal is not met"
+                        )
                 elif t - slot.start_t > slot.bo.timeout_s:
-                    raise outcome(
+                    raise _RunEnded(
                         False,
                         "bo_timeout",
                         f"BO {current} ({slot.bo.label}) did not end within {slot.bo.timeout_s:g} s",
@@ -390,7 +393,7 @@ def run_trial(
                     if true_end(slots[idx].bo, truth) is not False:
                         pending_check = None
                     elif t - t_switch > PREMATURE_GRACE_S:
-                        raise outcome(
+                        raise _RunEnded(
                             False,
                             "premature_transition",
                             f"BO {idx} ({slots[idx].bo.label}) ended at {t_switch:.3f} s, before its true end",  # noqa: E501
@@ -448,7 +451,7 @@ def run_trial(
                 # --- energy tank (25)-(27) ------------------------------------------------------------
                 rho = valve(energy)
                 if rho == 0.0:
-                    raise outcome(False, "tank_empty", "energy tank empty: valve closed, safety stop")
+                    raise _RunEnded(False, "tank_empty", "energy tank empty: valve closed, safety stop")
                 wrench_applied = rho * wrench_cmd
                 energy = tank_step(energy, state.twist, wrench_applied, dt, recipe.tank.cap_j).energy_j
                 tank_min = min(tank_min, energy)
@@ -457,7 +460,7 @@ def run_trial(
                     state, wrench_applied, q_posture, sim.nullspace_stiffness_nm_rad, torque_limits
                 )
                 if not math.isfinite(float(tau.sum())):
-                    raise outcome(False, "controller_fault", "NaN in the commanded torques")
+                    raise _RunEnded(False, "controller_fault", "NaN in the commanded torques")
                 log.step(
                     t,
                     np.concatenate(
@@ -488,8 +491,9 @@ def run_trial(
                     policy.bo_started(current, slots[current].bo)
                 if progress is not None and k % 100 == 0:
                     progress(t, slots[current].bo.label)
-            raise outcome(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
+            raise _RunEnded(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
         except _RunEnded as end:
+            loop_wall = time.perf_counter() - loop_start
             log.close(
                 "success" if end.success else "failure",
                 end.reason,
@@ -513,4 +517,5 @@ def run_trial(
                 bo_tank_change_j=[
                     float(b - a) for a, b in zip(tank_marks, [*tank_marks[1:], energy], strict=True)
                 ],
+                loop_wall_s=loop_wall,
             )

@@ -12,9 +12,8 @@ positions:
   A: [0.465, -0.156, 0.094, 0.962, -0.275, -0.002]
   B: [0.381, 0.192, 0.025, 0.955, -0.297, -0.003]
   training:
-    # The socket's yaw is fixed at the mean tool yaw of A and B (-33.2 deg; the scene builder
-    # does not pass the pose orientation to fixtures), so training poses reuse orientations
-    # within 1.3 deg of it: those of A, B and their mean.
+    # The socket is turned to the tool yaw of each pose (the scene builder passes it on), so
+    # the plug's long side always meets the socket's; these reuse A's and B's orientations.
     T1: [0.52, 0.00, 0.06, 0.962, -0.275, -0.002]
     T2: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
     T3: [0.36, -0.10, 0.08, 0.960, -0.285, -0.002]

@@ -5,13 +5,15 @@ Usage: python scripts/bench_loop.py [PROCESS ...] [--pos A] [--seed 1] [--method
 For each process it runs full trials with MCAP logging on (to a temporary folder) and, in the
 same run, times the physics alone. Columns:
 
-* ``loop``: wall time per control step of the whole closed loop (sensing, pinocchio, PQMs,
-  switching, UFIC, blending, tank, logging and the physics step), median over the repeats;
+* ``loop``: wall time per control step of the closed loop (sensing, pinocchio, PQMs,
+  switching, UFIC, blending, tank, MCAP logging and the physics step; scene building and log
+  closing excluded), median over the repeats;
 * ``physics``: wall time of ``mj_step`` itself inside that loop (contacts included), from one
   extra instrumented trial;
 * ``bare``: ``mj_step`` on the same compiled scene with the robot held in free space;
-* ``ratio``: loop / bare, and the real-time factor RTF = simulated time / wall time (median;
-  ``best`` is the fastest repeat).
+* ``ratio``: loop / bare, and the real-time factor RTF = simulated time / loop wall time
+  (median; ``best`` is the fastest repeat; ``trial`` the RTF of the whole trial including
+  scene building and log closing).
 
 Ratios measured in one run are what to compare: the machine is shared and absolute times
 drift by tens of percent between runs.
@@ -79,10 +81,10 @@ def main() -> None:
     parser.add_argument("--method", default="oracle")
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
-    head = ("process", "steps", "loop us", "physics us", "bare us", "ratio", "RTF", "best")
+    head = ("process", "steps", "loop us", "physics us", "bare us", "ratio", "RTF", "best", "trial")
     print(
         f"{head[0]:12s} {head[1]:>6s} {head[2]:>8s} {head[3]:>10s} {head[4]:>8s} {head[5]:>6s} "
-        f"{head[6]:>6s} {head[7]:>6s}  outcome"
+        f"{head[6]:>6s} {head[7]:>6s} {head[8]:>6s}  outcome"
     )
     with tempfile.TemporaryDirectory() as tmp:
         for process in args.processes:
@@ -96,18 +98,20 @@ def main() -> None:
 
             result = trial()  # warm-up: fixture imports, caches
             steps = round(result.duration_s / recipe.simulation.dt_s) + 1
-            walls = []
+            loops, trials = [], []
             for _ in range(args.repeat):
                 t0 = time.perf_counter()
-                trial()
-                walls.append(time.perf_counter() - t0)
-            loop_us = statistics.median(walls) / steps * 1e6
+                loops.append(trial().loop_wall_s)
+                trials.append(time.perf_counter() - t0)
+            loop_us = statistics.median(loops) / steps * 1e6
             physics_us = in_loop_physics_us(trial)
             bare_us = bare_step_us(recipe, args.pos, args.seed)
-            rtf, best = result.duration_s / statistics.median(walls), result.duration_s / min(walls)
+            sim_s = result.duration_s
+            rtf, best = sim_s / statistics.median(loops), sim_s / min(loops)
+            rtf_trial = sim_s / statistics.median(trials)
             print(
                 f"{process:12s} {steps:6d} {loop_us:8.1f} {physics_us:10.1f} {bare_us:8.1f} "
-                f"{loop_us / bare_us:6.1f} {rtf:5.1f}x {best:5.1f}x  {result.reason}"
+                f"{loop_us / bare_us:6.1f} {rtf:5.1f}x {best:5.1f}x {rtf_trial:5.1f}x  {result.reason}"
             )
 
 
