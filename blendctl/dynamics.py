@@ -42,10 +42,11 @@ class PandaDynamics:
         Returns:
             (M (7,7), Minv (7,7), C (7,7), g (7,), J (6,7), Jdot (6,7), oMf (4,4)).
         """
+        # pinocchio's Python bindings return copies, so the arrays stay valid after the next call.
         model, data, fid = self.model, self.data, self.tip_frame_id
         pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # also kinematics and J
-        mass = pin.crba(model, data, q).copy()
-        minv = pin.computeMinverse(model, data, q).copy()
+        mass = pin.crba(model, data, q)
+        minv = pin.computeMinverse(model, data, q)
         if self._upper_only:  # pinocchio < 4 fills the upper triangle only
             mass[self._lower] = mass.T[self._lower]
             minv[self._lower] = minv.T[self._lower]
@@ -54,7 +55,7 @@ class PandaDynamics:
         jac = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         jdot = pin.getFrameJacobianTimeVariation(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         tip = pin.updateFramePlacement(model, data, fid)
-        return mass, minv, cor.copy(), grav.copy(), jac, jdot, tip.homogeneous
+        return mass, minv, cor, grav, jac, jdot, tip.homogeneous
 
     def snapshot(
         self,
