@@ -38,16 +38,6 @@ PQM_NAMES: tuple[str, ...] = (
 N_PQM = 32
 
 
-def kinetic_energy(tool_mass_kg: float, velocity: F64) -> float:
-    """E_KE of (8) [J]."""
-    return 0.5 * tool_mass_kg * float(velocity @ velocity)
-
-
-def potential_energy(tool_mass_kg: float, dist: F64) -> float:
-    """E_PE of (9) [J]."""
-    return tool_mass_kg * float(GRAVITY_UP_M_S2 @ dist)
-
-
 def pqm_vector(state: RobotState, goal_position: F64, tool_mass_kg: float) -> F64:
     """s_t of (7) (32,)."""
     return kernels.pqm_vector(

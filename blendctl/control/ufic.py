@@ -23,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from blendctl.control import kernels
-from blendctl.control.poses import orientation_error
 from blendctl.state import F64, RobotState
 
 _ZERO6 = np.zeros(6)  # shared; never mutated (numba kernels take writable arrays)
@@ -90,18 +89,6 @@ class UficOutput:
     """f_frc of (5) (6,)."""
     force_integral: F64
     """integral of (f_d - f_exerted) dt after this step (6,) [N s]."""
-
-
-def pose_error(state: RobotState, ref: Reference) -> F64:
-    """x~ = x_d - x (6,): position difference [m] and rotation vector of R_d R^T [rad]."""
-    return np.concatenate((ref.position - state.position, orientation_error(ref.rotation, state.rotation)))
-
-
-def damping_diagonal(lambda_c: F64, gains: UficGains) -> F64:
-    """D_C diagonal (6,): explicit, or D_ii = 2 zeta sqrt(M_C,ii K_ii) (critical), floored."""
-    if gains.damping is not None:
-        return np.maximum(gains.damping, gains.min_damping)
-    return np.maximum(gains.critical_factor * np.sqrt(lambda_c.diagonal()), gains.min_damping)
 
 
 def feedforward_wrench(state: RobotState, ref: Reference) -> F64:
