@@ -461,23 +461,9 @@ def run_trial(
                 )
                 if not math.isfinite(float(tau.sum())):
                     raise _RunEnded(False, "controller_fault", "NaN in the commanded torques")
-                log.step(
-                    t,
-                    np.concatenate(
-                        (
-                            pqm,
-                            wrench_cmd,
-                            wrench_applied,
-                            state.wrench_ext,
-                            wrench_true,
-                            weights,
-                            (current, policy.detector_output(), energy, rho),
-                            q,
-                            tau,
-                            ref_position,
-                        )
-                    ).astype(np.float32),
-                )
+                record = (pqm, wrench_cmd, wrench_applied, state.wrench_ext, wrench_true, weights)
+                scalars = (current, policy.detector_output(), energy, rho)
+                log.step(t, np.concatenate((*record, scalars, q, tau, ref_position)))  # float32 in the log
                 data.ctrl[:7] = tau
                 fixture.before_step(model, data)
                 mujoco.mj_step(model, data)
