@@ -352,8 +352,6 @@ def run_trial(
                 # --- ground truth: for judging the run, never seen by the controller -------------
                 wrench_true, normal_force = world.true_contact_wrench()
                 truth = fixture.flags(model, data, normal_force)
-                if not math.isfinite(float(q.sum()) + float(dq.sum())):
-                    raise _RunEnded(False, "controller_fault", "NaN in the joint state")
                 if normal_force > sim.max_contact_force_n:
                     raise _RunEnded(
                         False,
@@ -362,6 +360,8 @@ def run_trial(
                     )
                 # --- PQMs (7)-(9) ---------------------------------------------------------------
                 pqm = pqm_vector(state, goal_position, tool_mass)
+                if not math.isfinite(float(pqm.sum())):  # pose, twist, f_ext and tau_j derive from q, q_dot
+                    raise _RunEnded(False, "controller_fault", "NaN in the robot state")
                 # --- BO bookkeeping: start, timeout, late check of a detected end ------------------
                 slot = slots[current]
                 if slot.ctx is None:

@@ -141,7 +141,11 @@ def joint_torques(
         acc = tau_p[j] + gravity_torque[j]
         for i in range(6):
             acc += jacobian[i, j] * w[i]
-        tau[j] = min(torque_limits[j], max(-torque_limits[j], acc))
+        if acc > torque_limits[j]:  # comparisons (not min/max) so that a NaN stays NaN for the guard
+            acc = torque_limits[j]
+        elif acc < -torque_limits[j]:
+            acc = -torque_limits[j]
+        tau[j] = acc
     return tau
 
 

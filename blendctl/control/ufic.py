@@ -25,8 +25,6 @@ import numpy as np
 from blendctl.control import kernels
 from blendctl.state import F64, RobotState
 
-_ZERO6 = np.zeros(6)  # shared; never mutated (numba kernels take writable arrays)
-
 
 @dataclass(frozen=True, slots=True)
 class Reference:
@@ -93,8 +91,6 @@ class UficOutput:
 
 def feedforward_wrench(state: RobotState, ref: Reference) -> F64:
     """M_C x_ddot_d + C_C x_dot_d of (4) (6,) [N, Nm]; zero for resting references."""
-    if not (ref.velocity.any() or ref.acceleration.any()):
-        return _ZERO6
     return kernels.feedforward_wrench(
         state.lambda_c, state.jbar, state.coriolis, state.jdot, ref.velocity, ref.acceleration
     )

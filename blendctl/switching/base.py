@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
@@ -39,11 +40,11 @@ def condition_met(
 ) -> bool:
     """Evaluate a recipe condition from proprioception (BOs without a Table II model)."""
     state = inp.state
-    speed = float(np.linalg.norm(state.twist[:3]))
+    speed = math.hypot(*state.twist[:3].tolist())
     if isinstance(cond, rc.PoseReached):
         return (
-            float(np.linalg.norm(state.position - final_target)) < cond.tolerance_m
-            and float(np.linalg.norm(orientation_error(inp.goal_rotation, state.rotation)))
+            math.dist(state.position.tolist(), final_target.tolist()) < cond.tolerance_m
+            and math.hypot(*orientation_error(inp.goal_rotation, state.rotation).tolist())
             < cond.tolerance_rad
             and speed < cond.max_speed_m_s
         )
