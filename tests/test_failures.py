@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -86,3 +87,25 @@ def test_fixture_beyond_the_search_radius_times_out_the_search(tmp_path: Path) -
     result = _run_failing(recipe, tmp_path, "--seed", str(seed))
     assert result["reason"] == "bo_timeout" and "find_socket" in result["detail"], result
     assert read_run(result["log"]).events[-1]["reason"] == "bo_timeout"
+
+
+def test_nan_in_the_sensors_ends_the_run_as_a_controller_fault(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from blendctl import executor
+
+    calls = [0]
+    original = executor.SensorNoise.next
+
+    def broken(self: executor.SensorNoise) -> tuple[Any, Any]:
+        calls[0] += 1
+        tau, wrench = original(self)
+        return (tau * np.nan, wrench) if calls[0] > 500 else (tau, wrench)  # a torque sensor dies at 0.5 s
+
+    monkeypatch.setattr(executor.SensorNoise, "next", broken)
+    recipe = load_recipe(recipes_dir() / "touch.yaml")
+    text = (recipes_dir() / "touch.yaml").read_text(encoding="utf-8")
+    result = executor.run_trial(recipe, text, "A", "oracle", 1, tmp_path / "nan.mcap")
+    assert not result.success and result.reason == "controller_fault" and "NaN" in result.detail
+    assert 0.49 < result.duration_s < 0.52
+    assert read_run(result.log).events[-1]["reason"] == "controller_fault"
