@@ -234,6 +234,12 @@ class _BOBase(_Strict):
                 f"model {term.learned.model!r} does not exist for kind {kind!r}; "
                 f"its Table II model is {model!r}",
             )
+        elif term.baseline is None:
+            raise _field_error(
+                "termination.baseline",
+                f"kind {kind!r} ends on a learned model, so the position-threshold baseline needs "
+                "termination.baseline (axis, relative_to, op, value_m) to end it",
+            )
         return self
 
     @property

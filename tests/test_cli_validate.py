@@ -213,6 +213,12 @@ CASES = [
         "table ii model",
     ),
     Case(
+        "missing_baseline",
+        _without(("bos", 1, "termination", "baseline")),
+        "bos.1.termination.baseline",
+        "position-threshold baseline",
+    ),
+    Case(
         "model_of_other_kind",
         _with(("bos", 1, "termination", "learned", "model"), "plug"),
         "bos.1.termination.learned.model",
