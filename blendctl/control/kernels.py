@@ -67,20 +67,32 @@ def relative_rotation_vector(rot_a: F64, rot_b: F64) -> F64:  # pragma: no cover
     return rotation_vector(rel)
 
 
-@njit(Tuple((V, V, V))(V, V, V, V, M, V, V, M, V, V, M, V, V, V, V, f8, f8, f8, f8), cache=True)
+@njit(V(M, M, M, M, V, V), cache=True)
+def feedforward_wrench(
+    lambda_c: F64, jbar: F64, coriolis: F64, jdot: F64, velocity: F64, acceleration: F64
+) -> F64:  # pragma: no cover - compiled
+    """M_C x_ddot_d + C_C x_dot_d with C_C = Jbar^T C Jbar - M_C Jdot Jbar, without forming C_C."""
+    qd = jbar @ velocity
+    return lambda_c @ (acceleration - jdot @ qd) + (coriolis @ qd) @ jbar
+
+
+@njit(Tuple((V, V, V, V))(V, V, V, V, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, f8, f8), cache=True)
 def ufic_wrench(
     stiffness: F64,
     damping_fixed: F64,
     critical_factor: F64,
     min_damping: F64,
     lambda_c: F64,
-    feedforward: F64,
+    jbar: F64,
+    coriolis: F64,
+    jdot: F64,
     position: F64,
     rotation: F64,
     twist: F64,
     ref_position: F64,
     ref_rotation: F64,
     ref_velocity: F64,
+    ref_acceleration: F64,
     wrench_desired: F64,
     wrench_ext: F64,
     integral: F64,
@@ -88,14 +100,22 @@ def ufic_wrench(
     force_i: float,
     integral_bound: float,
     dt_s: float,
-) -> tuple[F64, F64, F64]:  # pragma: no cover - compiled
-    """f_imp of (4) and f_frc of (5), per axis; returns (f_imp, f_frc, new integral).
+) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
+    """f_ctrl (3) = f_imp (4) + f_frc (5), per axis; returns (f_ctrl, f_imp, f_frc, new integral).
 
     D_ii is ``damping_fixed`` where that is >= 0, else 2 zeta sqrt(M_C,ii K_ii) (critical,
-    ``critical_factor`` = 2 zeta sqrt(K_ii)), floored by ``min_damping``. ``feedforward`` is
-    M_C x_ddot_d + C_C x_dot_d; the force error is f_d - (-f_ext).
+    ``critical_factor`` = 2 zeta sqrt(K_ii)), floored by ``min_damping``. The feed-forward
+    M_C x_ddot_d + C_C x_dot_d is added for moving references; the force error is f_d - (-f_ext).
     """
     rot_err = relative_rotation_vector(ref_rotation, rotation)
+    moving = False
+    for i in range(6):
+        moving = moving or ref_velocity[i] != 0.0 or ref_acceleration[i] != 0.0
+    feedforward = (
+        feedforward_wrench(lambda_c, jbar, coriolis, jdot, ref_velocity, ref_acceleration)
+        if moving
+        else np.zeros(6)
+    )
     f_imp = np.empty(6)
     f_frc = np.empty(6)
     new_integral = np.empty(6)
@@ -108,7 +128,7 @@ def ufic_wrench(
         acc = min(integral_bound, max(-integral_bound, integral[i] + err * dt_s))
         new_integral[i] = acc
         f_frc[i] = wrench_desired[i] + force_p * err + force_i * acc
-    return f_imp, f_frc, new_integral
+    return f_imp + f_frc, f_imp, f_frc, new_integral
 
 
 @njit(V(M, M, V, V, V, V, M, V, f8, V), cache=True)
@@ -270,12 +290,3 @@ def interpolated_pose(
         velocity[i], velocity[3 + i] = ds * delta[i], ds * rotvec[i]
         acceleration[i], acceleration[3 + i] = dds * delta[i], dds * rotvec[i]
     return position, rotation, velocity, acceleration
-
-
-@njit(V(M, M, M, M, V, V), cache=True)
-def feedforward_wrench(
-    lambda_c: F64, jbar: F64, coriolis: F64, jdot: F64, velocity: F64, acceleration: F64
-) -> F64:  # pragma: no cover - compiled
-    """M_C x_ddot_d + C_C x_dot_d with C_C = Jbar^T C Jbar - M_C Jdot Jbar, without forming C_C."""
-    qd = jbar @ velocity
-    return lambda_c @ (acceleration - jdot @ qd) + (coriolis @ qd) @ jbar

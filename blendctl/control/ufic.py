@@ -89,13 +89,6 @@ class UficOutput:
     """integral of (f_d - f_exerted) dt after this step (6,) [N s]."""
 
 
-def feedforward_wrench(state: RobotState, ref: Reference) -> F64:
-    """M_C x_ddot_d + C_C x_dot_d of (4) (6,) [N, Nm]; zero for resting references."""
-    return kernels.feedforward_wrench(
-        state.lambda_c, state.jbar, state.coriolis, state.jdot, ref.velocity, ref.acceleration
-    )
-
-
 def ufic(state: RobotState, ref: Reference, gains: UficGains, integral: F64, dt_s: float) -> UficOutput:
     """f_ctrl = f_imp + f_frc of (3)-(5) for one BO.
 
@@ -106,19 +99,22 @@ def ufic(state: RobotState, ref: Reference, gains: UficGains, integral: F64, dt_
         integral: Integral of the force error f~ = f_d - (-f_ext) up to the previous step [N s].
         dt_s: Control period [s].
     """
-    f_imp, f_frc, integral = kernels.ufic_wrench(
+    f_ctrl, f_imp, f_frc, integral = kernels.ufic_wrench(
         gains.stiffness,
         gains.damping_fixed,
         gains.critical_factor,
         gains.min_damping,
         state.lambda_c,
-        feedforward_wrench(state, ref),
+        state.jbar,
+        state.coriolis,
+        state.jdot,
         state.position,
         state.rotation,
         state.twist,
         ref.position,
         ref.rotation,
         ref.velocity,
+        ref.acceleration,
         ref.wrench,
         state.wrench_ext,
         integral,
@@ -127,7 +123,7 @@ def ufic(state: RobotState, ref: Reference, gains: UficGains, integral: F64, dt_
         gains.integral_bound,
         dt_s,
     )
-    return UficOutput(f_imp + f_frc, f_imp, f_frc, integral)
+    return UficOutput(f_ctrl, f_imp, f_frc, integral)
 
 
 def joint_torques(
