@@ -120,6 +120,12 @@ def run(
     except BlendctlError as exc:
         raise _fail(exc) from None
     text = path.read_text(encoding="utf-8")
+    try:
+        (log_dir / recipe.name).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _fail(
+            BlendctlError(f"--log-dir {log_dir}: cannot create a log folder ({exc.strerror})")
+        ) from None
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     horizon = sum(bo.timeout_s for bo in recipe.bos)
     results = []
@@ -154,6 +160,8 @@ def run(
         raise typer.Exit(130) from None
     except BlendctlError as exc:
         raise _fail(exc) from None
+    except OSError as exc:  # e.g. the disk filled up while logging
+        raise _fail(BlendctlError(f"writing the run log failed: {exc}")) from None
     if not as_json:
         table = Table(title=f"{recipe.name} at {pos}, {switch.value} switching")
         for col in ("seed", "outcome", "reason", "duration \\[s]", "tank min [J]", "log"):

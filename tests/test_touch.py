@@ -167,3 +167,13 @@ def test_unknown_position_is_bad_input(tmp_path: Path) -> None:
         [*CLI, "run", "no-such-process"], capture_output=True, text=True, timeout=60, env=env_free
     )
     assert proc.returncode == 2 and "touch" in proc.stderr
+
+
+def test_unusable_log_dir_is_bad_input(tmp_path: Path) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder", encoding="utf-8")
+    proc = subprocess.run(
+        [*CLI, "run", "touch", "--log-dir", str(blocker)], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "--log-dir" in proc.stderr and str(blocker) in proc.stderr.replace("\n", "")
