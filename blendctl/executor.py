@@ -320,6 +320,7 @@ def run_trial(
     wrenches = np.zeros((n_bos, 6))
     one_hot = np.eye(n_bos)
     energy = tank_min = recipe.tank.initial_j
+    rho = valve(energy)  # (26); from here on the valve comes with each tank step
     tau_applied = np.zeros(7)
     current = 0
     blend_start: float | None = None
@@ -409,7 +410,6 @@ def run_trial(
                         pqm,
                         goal_position,
                         goal_rotation,
-                        ref_position,
                         truth,
                     )
                     if policy.done(inp, slot.ctx.start_position):  # type: ignore[union-attr]
@@ -449,11 +449,12 @@ def run_trial(
                     weights = blend_weights(n_bos, current, alpha)
                     wrench_cmd = blended_wrench(weights, wrenches)
                 # --- energy tank (25)-(27) ------------------------------------------------------------
-                rho = valve(energy)
-                if rho == 0.0:
+                rho_applied = rho  # the valve that gates this step's wrench, (27)
+                if rho_applied == 0.0:
                     raise _RunEnded(False, "tank_empty", "energy tank empty: valve closed, safety stop")
-                wrench_applied = rho * wrench_cmd
-                energy = tank_step(energy, state.twist, wrench_applied, dt, recipe.tank.cap_j).energy_j
+                wrench_applied = rho_applied * wrench_cmd
+                tank = tank_step(energy, state.twist, wrench_applied, dt, recipe.tank.cap_j)
+                energy, rho = tank.energy_j, tank.valve
                 tank_min = min(tank_min, energy)
                 # --- joint torques (6) and the physics step -------------------------------------------
                 tau = joint_torques(
@@ -462,7 +463,7 @@ def run_trial(
                 if not math.isfinite(float(tau.sum())):
                     raise _RunEnded(False, "controller_fault", "NaN in the commanded torques")
                 record = (pqm, wrench_cmd, wrench_applied, state.wrench_ext, wrench_true, weights)
-                scalars = (current, policy.detector_output(), energy, rho)
+                scalars = (current, policy.detector_output(), energy, rho_applied)
                 log.step(t, np.concatenate((*record, scalars, q, tau, ref_position)))  # float32 in the log
                 data.ctrl[:7] = tau
                 fixture.before_step(model, data)

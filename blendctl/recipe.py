@@ -55,9 +55,6 @@ MODEL_FOR_KIND: dict[str, str | None] = {
 }
 """Table II model each BO kind is decided by (``None``: the BO ends on a recipe condition)."""
 
-TOOL_NAMES = ("peg_6mm", "peg_3mm", "usb_plug", "screwdriver", "screwdriver_hex6")
-FIXTURE_NAMES = ("plate", "usb_socket", "peg_hole_6mm", "peg_hole_3mm", "screw_m4", "screw_m8")
-
 
 class _Strict(BaseModel):
     # NaN and inf are never a meaningful gain, threshold or duration.

@@ -55,11 +55,6 @@ class RobotState:
     """Estimated external wrench acting on the robot, f_ext of (1) (6,) [N, Nm]."""
 
     @property
-    def wrench_applied(self) -> F64:
-        """Wrench the robot exerts on the environment, -f_ext (6,) [N, Nm]: the quantity (5) regulates."""
-        return -self.wrench_ext
-
-    @property
     def gravity_wrench(self) -> F64:
         """Gravity wrench f_g = Jbar^T g(q) at the tool tip (6,) [N, Nm] of (1)."""
         return self.gravity_torque @ self.jbar

@@ -29,8 +29,6 @@ class SwitchInput:
     """Believed execution position (3,) [m]."""
     goal_rotation: F64
     """Tool orientation at the execution position (3, 3)."""
-    target_position: F64
-    """The BO's own reference position at this instant (3,) [m]."""
     truth: dict[str, bool]
     """Ground-truth fixture flags: for the oracle and for judging transitions, never for control."""
 
