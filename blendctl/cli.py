@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from datetime import datetime
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
@@ -19,6 +20,9 @@ from rich.markup import escape
 from rich.table import Table
 
 from blendctl.errors import BlendctlError
+
+if TYPE_CHECKING:
+    from blendctl.experiments.campaign import CampaignState
 
 app = typer.Typer(
     help="Contact-rich manipulation processes on a simulated Franka Panda.",
@@ -477,6 +481,124 @@ def label(
         if len(paths) > 1:
             err.print(f"{len(failed)} of {len(paths)} logs could not be labelled", highlight=False)
         raise typer.Exit(2)
+
+
+@app.command()
+def campaign(
+    trials: Annotated[
+        int, typer.Option("--trials", min=1, help="Trials per variant, position and method.")
+    ] = 10,
+    variants: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--variants", help="Processes, comma-separated or repeated [default: the paper's five]."
+        ),
+    ] = None,
+    positions: Annotated[
+        str, typer.Option("--positions", help="Execution positions, comma-separated.")
+    ] = "A,B",
+    methods: Annotated[
+        str, typer.Option("--methods", help="Switching methods, comma-separated (learned, baseline, oracle).")
+    ] = "learned,baseline",
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, help="Worker processes [default: the CPU count].")
+    ] = 0,
+    out_dir: Annotated[Path, typer.Option("--out", help="Campaign folder (logs, results).")] = Path(
+        "logs/campaign"
+    ),
+    seed_start: Annotated[
+        int, typer.Option("--seed-start", min=0, help="Seed of the first trial (evaluation seeds 1-10).")
+    ] = 1,
+    sets: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="Recipe override KEY=VALUE for every variant (repeatable), e.g. "
+            "simulation.randomisation.fixture_offset_m=0.005.",
+        ),
+    ] = None,
+    backend: Annotated[str, typer.Option("--backend", help="local (process pool) or dask.")] = "local",
+    address: Annotated[
+        str | None, typer.Option("--address", help="Dask scheduler address [default: start a local cluster].")
+    ] = None,
+    models: Annotated[
+        Path | None, typer.Option("--models", help="Folder of the learned models [default: shipped].")
+    ] = None,
+) -> None:
+    """Run the paper's protocol (Sec. III): variants x positions x methods on the same seeds.
+
+    Resumable: run the same command again after Ctrl-C or a crash and only the missing runs run.
+    Then `blendctl report OUT`.
+    """
+    import os
+
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    from blendctl.experiments.campaign import PAPER_VARIANTS, CampaignSpec, parse_list, run_campaign
+
+    spec = CampaignSpec(
+        variants=parse_list(variants) if variants else PAPER_VARIANTS,
+        positions=parse_list(positions),
+        methods=parse_list(methods),
+        trials=trials,
+        seed_start=seed_start,
+        overrides=tuple(sets or ()),
+        models_dir=str(models.resolve()) if models else None,
+    )
+    n_workers = workers or os.cpu_count() or 1
+    progress = Progress(
+        TextColumn("campaign"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[ok]} ok"),
+        TextColumn("RTF {task.fields[rtf]}"),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[last]}"),
+        console=err,
+    )
+    bar = progress.add_task("campaign", total=None, ok=0, rtf="-", last="starting workers")
+
+    def report(state: CampaignState, line: str) -> None:
+        wall = time.monotonic() - state.started
+        rtf = (
+            f"{state.sim_s / state.loop_wall_s:.1f}x/run, {state.sim_s / wall:.1f}x total"
+            if state.loop_wall_s
+            else "-"
+        )
+        progress.update(bar, total=state.total, completed=state.done, ok=state.successes, rtf=rtf, last=line)
+
+    try:
+        with progress:
+            state = run_campaign(spec, out_dir, n_workers, backend, address, report)
+    except KeyboardInterrupt:
+        err.print("[yellow]interrupted[/]: finished runs are kept; run the same command again to go on")
+        raise typer.Exit(130) from None
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    except OSError as exc:
+        raise _fail(BlendctlError(f"writing the campaign folder {out_dir} failed: {exc}")) from None
+    wall = time.monotonic() - state.started
+    out.print(
+        f"{state.done}/{state.total} runs done ({state.kept} kept from before), {state.successes} successes, "
+        f"{wall:.0f} s; next: blendctl report {escape(str(out_dir))}",
+        highlight=False,
+        soft_wrap=True,
+    )
+    for name, msg in state.errors:
+        err.print(f"[bold red]run error:[/] {escape(name)}: {escape(msg)}", highlight=False, soft_wrap=True)
+    if state.errors:
+        err.print(
+            f"{len(state.errors)} runs raised; run the same command again to retry them", highlight=False
+        )
+        raise typer.Exit(1)
 
 
 def main() -> None:

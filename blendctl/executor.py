@@ -29,7 +29,7 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -315,6 +315,7 @@ def run_trial(
     progress: Progress | None = None,
     policy_factory: PolicyFactory | None = None,
     models_dir: Path | None = None,
+    extra_metadata: Mapping[str, str] | None = None,
 ) -> TrialResult:
     """Run one trial of ``recipe`` at ``position`` and log it to ``log_path``.
 
@@ -328,6 +329,8 @@ def run_trial(
         progress: Called about every 0.1 simulated seconds with (t_s, current BO label).
         policy_factory: Builds the policy from the truth port (default: ``make_policy(method, .)``).
         models_dir: Learned switching's models (default: the shipped ``models/``).
+        extra_metadata: More string entries for the log's metadata (a campaign's id and its
+            recipe overrides); they may not replace the trial's own entries.
 
     Raises:
         ModelError: The trial's world cannot be built (e.g. the fixture would be below the table),
@@ -363,6 +366,10 @@ def run_trial(
     n_bos = len(slots)
     fields = log_fields(n_bos)
     metadata = _metadata(recipe, recipe_text, position, method, seed, believed, true_pose, setup)
+    for key, value in (extra_metadata or {}).items():
+        if key in metadata:
+            raise ValueError(f"extra_metadata may not replace the trial's own entry {key!r}")
+        metadata[key] = value
     blend = recipe.blending
     wrenches = np.zeros((n_bos, 6))
     targets = np.zeros((n_bos, 6))  # f_d of each active BO
@@ -535,6 +542,7 @@ def run_trial(
                 detail=end.detail,
                 duration_s=t,
                 tank_min_j=float(tank_min),
+                loop_wall_s=loop_wall,
             )
             return TrialResult(
                 process=recipe.name,

@@ -1049,6 +1049,76 @@ def parse_recipe(text: str, source: str = "<string>") -> Recipe:
         raise RecipeError(source, problems) from None
 
 
+def parse_override(item: str) -> tuple[list[str | int], object]:
+    """Split one ``KEY=VALUE`` override into its key path and its YAML value.
+
+    ``KEY`` is a dotted path into the recipe (``simulation.randomisation.fixture_offset_m``,
+    ``bos.2.timeout_s``: a number picks a list item); ``VALUE`` is read as YAML (``0.004``,
+    ``[0.7, 1.4]``, ``learned``).
+
+    Raises:
+        RecipeError: No ``=``, an empty key part, or a value that is not YAML.
+    """
+    where = f"--set {item}"
+    key, sep, raw = item.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(p.strip() for p in parts):
+        raise RecipeError(
+            where, [("<override>", "expected KEY=VALUE with a dotted KEY, e.g. bos.2.timeout_s=20")]
+        )
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise RecipeError(where, [("<override>", f"the value is not YAML: {exc}")]) from None
+    if value is None:
+        raise RecipeError(where, [("<override>", "the value is empty")])
+    path: list[str | int] = [int(p) if p.strip().lstrip("-").isdigit() else p.strip() for p in parts]
+    return path, _plain(value, [_MAX_VALUES])
+
+
+def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recipe, str]:
+    """The recipe ``text`` with ``--set KEY=VALUE`` overrides applied, validated, and its new YAML.
+
+    A missing mapping key is created (the models reject unknown fields by name); a list index
+    must exist. Without overrides the text is returned unchanged (comments kept).
+
+    Raises:
+        RecipeError: A malformed override, a path through a non-container or past a list's end,
+            or an overridden recipe that does not validate (named with the overrides).
+    """
+    if not overrides:
+        return parse_recipe(text, source), text
+    _root, data = _load_yaml(text, source)
+    for item in overrides:
+        path, value = parse_override(item)
+        node: object = data
+        for depth, part in enumerate(path):
+            last = depth == len(path) - 1
+            here = ".".join(map(str, path[:depth])) or "<recipe>"
+            if isinstance(node, dict) and isinstance(part, str):
+                if last:
+                    node[part] = value
+                else:
+                    node = node.setdefault(part, {})
+            elif isinstance(node, list) and isinstance(part, int):
+                if not -len(node) <= part < len(node):
+                    raise RecipeError(
+                        f"{source} with --set {item}", [(here, f"has {len(node)} items; no item {part}")]
+                    )
+                if last:
+                    node[part] = value
+                else:
+                    node = node[part]
+            else:
+                kind = "a list (use an index)" if isinstance(node, list) else f"a {type(node).__name__}"
+                raise RecipeError(
+                    f"{source} with --set {item}", [(here, f"is {kind}; cannot set {part!r} in it")]
+                )
+    new_text = f"# {source} with " + " ".join(f"--set {o}" for o in overrides) + "\n"
+    new_text += yaml.safe_dump(data, sort_keys=False)
+    return parse_recipe(new_text, f"{source} with " + ", ".join(overrides)), new_text
+
+
 def load_recipe(path: str | Path) -> Recipe:
     """Load and validate the recipe file at ``path`` (UTF-8 YAML); raise :class:`RecipeError`."""
     p = Path(path)
