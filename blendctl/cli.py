@@ -601,6 +601,65 @@ def campaign(
         raise typer.Exit(1)
 
 
+def _rich_table(title: str, rows: list[dict[str, object]], columns: dict[str, str]) -> Table:
+    """A rich table of ``rows`` showing ``columns`` (key -> header), numbers right-aligned and rounded."""
+    table = Table(title=title)
+    for header in columns.values():
+        table.add_column(escape(header))
+    for row in rows:
+        cells = []
+        for key in columns:
+            v = row.get(key)
+            cells.append("-" if v is None else f"{v:.3g}" if isinstance(v, float) else escape(str(v)))
+        table.add_row(*cells)
+    return table
+
+
+@app.command()
+def report(
+    folder: Annotated[Path, typer.Argument(help="A campaign folder, or any folder of run logs.")],
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("--out", help="Where to write report.md, CSV, JSON, PNG [default: FOLDER/report]."),
+    ] = None,
+    version: Annotated[
+        str | None,
+        typer.Option("--code-version", help="Count only logs of this code version [default: most logs']."),
+    ] = None,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG plots.")] = True,
+) -> None:
+    """Rebuild the report from the logs alone: success (Wilson 95 % CIs), Table III, tank, failures, speed.
+
+    Logs that cannot count (corrupt, truncated, interrupted, another code version) are skipped and
+    named; exit 2 only when nothing usable is left.
+    """
+    from blendctl.experiments.report import COLUMNS, SECTIONS, build_report, collect, write_report
+
+    try:
+        coll = collect(folder, version)
+        rep = build_report(coll)
+        written = write_report(rep, out_dir or folder / "report", plots)
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    except OSError as exc:
+        raise _fail(BlendctlError(f"writing the report failed: {exc}")) from None
+    for name, title, _note in SECTIONS:
+        rows = getattr(rep, name)
+        if rows:
+            out.print(_rich_table(title, rows, COLUMNS[name]))
+    for s in rep.skipped:
+        err.print(
+            f"[yellow]skipped[/] {escape(s['log'])}: {escape(s['why'])}", highlight=False, soft_wrap=True
+        )
+    out.print(
+        f"{rep.n_runs} runs of code version {escape(rep.code_version)} counted"
+        + (f", {len(rep.skipped)} logs skipped" if rep.skipped else "")
+        + f"; wrote {len(written)} files to {escape(str(written[0].parent))}",
+        highlight=False,
+        soft_wrap=True,
+    )
+
+
 def main() -> None:
     """Console-script entry point."""
     app()
