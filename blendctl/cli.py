@@ -500,9 +500,7 @@ def campaign(
     methods: Annotated[
         str, typer.Option("--methods", help="Switching methods, comma-separated (learned, baseline, oracle).")
     ] = "learned,baseline",
-    workers: Annotated[
-        int, typer.Option("--workers", min=1, help="Worker processes [default: the CPU count].")
-    ] = 0,
+    workers: Annotated[int, typer.Option("--workers", min=0, help="Worker processes (0: one per CPU).")] = 0,
     out_dir: Annotated[Path, typer.Option("--out", help="Campaign folder (logs, results).")] = Path(
         "logs/campaign"
     ),
@@ -563,17 +561,23 @@ def campaign(
         TimeRemainingColumn(),
         TextColumn("{task.fields[last]}"),
         console=err,
+        disable=not err.is_terminal,
     )
     bar = progress.add_task("campaign", total=None, ok=0, rtf="-", last="starting workers")
 
     def report(state: CampaignState, line: str) -> None:
         wall = time.monotonic() - state.started
-        rtf = (
-            f"{state.sim_s / state.loop_wall_s:.1f}x/run, {state.sim_s / wall:.1f}x total"
-            if state.loop_wall_s
-            else "-"
-        )
+        rtf = "-"
+        if state.loop_wall_s:
+            rtf = f"{state.sim_s / state.loop_wall_s:.1f}x/run, {state.sim_s / wall:.1f}x total"
         progress.update(bar, total=state.total, completed=state.done, ok=state.successes, rtf=rtf, last=line)
+        if not err.is_terminal:  # a log file or CI: one plain line per run instead of the live bar
+            err.print(
+                f"[{state.done}/{state.total}] {state.successes} ok, {wall:.0f} s, RTF {rtf}: {line}",
+                highlight=False,
+                markup=False,
+                soft_wrap=True,
+            )
 
     try:
         with progress:
@@ -658,6 +662,22 @@ def report(
         highlight=False,
         soft_wrap=True,
     )
+
+
+@app.command()
+def plot(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log (a truncated one plots too).")],
+    png: Annotated[Path | None, typer.Option("--out", help="PNG to write [default: beside the log].")] = None,
+) -> None:
+    """Draw one run as Fig. 4 / Fig. 5: blend weights, E_KE, E_PE, tank energy, detector, BO marks."""
+    from blendctl.experiments.plot import plot_run
+
+    target = png or log.with_suffix(".png")
+    try:
+        written = plot_run(log, target)
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    out.print(f"wrote {escape(str(written))}", highlight=False, soft_wrap=True)
 
 
 def main() -> None:

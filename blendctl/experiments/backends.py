@@ -32,10 +32,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from blendctl.errors import BlendctlError
-from blendctl.experiments.campaign import RunOutput, RunTask
-
-BACKENDS = ("local", "dask")
-"""Backends ``blendctl campaign --backend`` accepts."""
+from blendctl.experiments.campaign import BACKENDS, RunOutput, RunTask
 
 _prepared = False
 

@@ -44,6 +44,9 @@ METHODS = ("learned", "baseline", "oracle")
 DEFAULT_METHODS = ("learned", "baseline")
 """The paper's comparison: tactile-memory blending against position thresholds."""
 
+BACKENDS = ("local", "dask")
+"""Where runs execute: a process pool on this machine, or a Dask distributed cluster."""
+
 CAMPAIGN_FILE = "campaign.json"
 RUNS_DIR = "runs"
 PARTIAL_DIR = ".partial"
@@ -292,6 +295,10 @@ def run_campaign(
     """
     from blendctl.experiments.backends import open_backend
 
+    if backend not in BACKENDS:
+        raise BlendctlError(f"--backend: unknown {backend!r}; choose from {', '.join(BACKENDS)}")
+    if address is not None and backend == "local":
+        raise BlendctlError("--address is for --backend dask; the local pool needs none")
     tasks = plan(spec)
     version = code_version()
     try:

@@ -106,6 +106,8 @@ class RunRecord:
     completion_time_s: float | None
     """When the last BO ended (``process_end``), successful runs only [s]."""
     tank_min_j: float | None
+    tank_min_contact_j: float | None
+    """The tank's minimum from the end of the first BO (move-to-pose) on: the contact-rich part [J]."""
     loop_wall_s: float | None
     switches: tuple[Switch, ...] = field(default_factory=tuple)
 
@@ -196,9 +198,20 @@ def _record(path: Path) -> RunRecord:
         duration_s=_duration(num("duration_s"), run.t_s),
         completion_time_s=completion if outcome["kind"] == "success" else None,
         tank_min_j=num("tank_min_j"),
+        tank_min_contact_j=_tank_min_after_first_bo(run),
         loop_wall_s=num("loop_wall_s"),
         switches=tuple(switches),
     )
+
+
+def _tank_min_after_first_bo(run: Any) -> float | None:
+    """Lowest tank energy logged from the first ``bo_end`` on, ``None`` without one [J]."""
+    first = next((float(e["t_s"]) for e in run.events if e["kind"] == "bo_end"), None)
+    tank = run.fields.get("tank")
+    if first is None or tank is None:
+        return None
+    later = tank[run.t_s >= first, 0]
+    return float(later.min()) if later.size else None
 
 
 def _duration(logged: float | None, t_s: Any) -> float:
@@ -390,6 +403,14 @@ def build_report(coll: Collection) -> Report:
                         "median_j": statistics.median(mins),
                         "max_j": max(mins),
                         "runs_at_or_below_zero": sum(x <= 0.0 for x in mins),
+                        "lowest_after_move_j": min(
+                            (
+                                r.tank_min_contact_j
+                                for r in recs
+                                if r.process == v and r.method == m and r.tank_min_contact_j is not None
+                            ),
+                            default=None,
+                        ),
                     }
                 )
 
@@ -469,6 +490,7 @@ def build_report(coll: Collection) -> Report:
             "duration_s": r.duration_s,
             "completion_time_s": r.completion_time_s,
             "tank_min_j": r.tank_min_j,
+            "tank_min_after_move_j": r.tank_min_contact_j,
             "rtf": r.rtf,
             "log": str(Path(r.path).relative_to(coll.folder))
             if Path(r.path).is_relative_to(coll.folder)
@@ -552,6 +574,7 @@ COLUMNS: dict[str, dict[str, str]] = {
         "median_j": "median [J]",
         "max_j": "highest [J]",
         "runs_at_or_below_zero": "runs at or below 0 J",
+        "lowest_after_move_j": "lowest after move-to-pose [J]",
     },
     "failures": {
         "variant": "variant",

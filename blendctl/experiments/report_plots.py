@@ -6,6 +6,7 @@
   Table III.
 * ``tank_min.png``: each run's tank minimum (Fig. 5; the tank starts at 1 J, (25)).
 * ``switching.png``: each switch's time against the BO's true end, per BO kind and method.
+* ``examples/*.png``: Fig. 4 / Fig. 5 of one run per variant (:func:`~blendctl.experiments.plot.plot_run`).
 
 matplotlib (Agg, no display) is imported only here and in :mod:`blendctl.experiments.plot`.
 """
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from blendctl.experiments.report import Report
+from blendctl.recipe import BO_KINDS
 
 METHOD_COLOURS = {"learned": "tab:blue", "baseline": "tab:orange", "oracle": "tab:green"}
 DPI = 120
@@ -147,7 +149,14 @@ def plot_tank(rep: Report, path: Path) -> Path:
 
 def plot_switching(rep: Report, path: Path) -> Path:
     """Switch minus true end of every BO with a true end, per BO kind and method (symlog ms)."""
-    keys = list(dict.fromkeys((r["bo_kind"], r["method"]) for r in rep.switches))
+    methods = list(dict.fromkeys(r["method"] for r in rep.speed or rep.switches))
+    keys = sorted(
+        dict.fromkeys((r["bo_kind"], r["method"]) for r in rep.switches),
+        key=lambda k: (
+            BO_KINDS.index(k[0]) if k[0] in BO_KINDS else 99,
+            methods.index(k[1]) if k[1] in methods else 99,
+        ),
+    )
     groups = [
         (
             k,
@@ -186,8 +195,22 @@ def plot_switching(rep: Report, path: Path) -> Path:
     return _save(fig, path)
 
 
+def plot_examples(rep: Report, out: Path) -> list[Path]:
+    """Fig. 4 / Fig. 5 of one run per variant: its first successful learned run (else its first run)."""
+    from blendctl.experiments.plot import plot_run
+
+    paths = []
+    for variant in dict.fromkeys(r["variant"] for r in rep.runs):
+        runs = [r for r in rep.runs if r["variant"] == variant]
+        pick = next((r for r in runs if r["method"] == "learned" and r["outcome"] == "success"), runs[0])
+        log = Path(rep.folder) / pick["log"]
+        name = f"{variant}-{pick['position']}-{pick['method']}-s{pick['seed']}.png"
+        paths.append(plot_run(log, out / "examples" / name))
+    return paths
+
+
 def plot_report(rep: Report, out: Path) -> list[Path]:
-    """Write every plot of the report into ``out``; return the files."""
+    """Write every plot of the report into ``out`` (one example run per variant in ``examples/``)."""
     paths = [plot_success(rep, out / "success.png")]
     if rep.completion:
         paths.append(plot_completion(rep, out / "completion.png"))
@@ -195,4 +218,4 @@ def plot_report(rep: Report, out: Path) -> list[Path]:
         paths.append(plot_tank(rep, out / "tank_min.png"))
     if rep.switches:
         paths.append(plot_switching(rep, out / "switching.png"))
-    return paths
+    return paths + plot_examples(rep, out)
