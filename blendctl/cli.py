@@ -42,6 +42,11 @@ class Switch(StrEnum):
     baseline = "baseline"
 
 
+def _resumable_interrupt() -> typer.Exit:
+    err.print("[yellow]interrupted[/]: finished runs are kept; run the same command again to go on")
+    return typer.Exit(130)
+
+
 def _fail(exc: BlendctlError) -> typer.Exit:
     err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
     return typer.Exit(2)
@@ -284,8 +289,7 @@ def record(
                     str(summary.folder),
                 )
     except KeyboardInterrupt:
-        err.print("[yellow]interrupted[/]: finished runs are kept; run the same command again to go on")
-        raise typer.Exit(130) from None
+        raise _resumable_interrupt() from None
     except BlendctlError as exc:
         raise _fail(exc) from None
     except OSError as exc:
@@ -583,8 +587,7 @@ def campaign(
         with progress:
             state = run_campaign(spec, out_dir, n_workers, backend, address, report)
     except KeyboardInterrupt:
-        err.print("[yellow]interrupted[/]: finished runs are kept; run the same command again to go on")
-        raise typer.Exit(130) from None
+        raise _resumable_interrupt() from None
     except BlendctlError as exc:
         raise _fail(exc) from None
     except OSError as exc:

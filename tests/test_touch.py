@@ -61,7 +61,10 @@ def test_same_seed_gives_identical_log_data(touch_recipe: Recipe, touch_text: st
     assert np.array_equal(a.t_s, b.t_s)
     for name in a.field_names:
         assert np.array_equal(a.fields[name], b.fields[name], equal_nan=True), name
-    assert a.events == b.events
+    # everything but the wall-clock time the loop took (the outcome's loop_wall_s)
+    simulated = [[{k: v for k, v in e.items() if k != "loop_wall_s"} for e in r.events] for r in (a, b)]
+    assert simulated[0] == simulated[1]
+    assert a.outcome is not None and a.outcome["loop_wall_s"] > 0
     c = read_run(run_trial(touch_recipe, touch_text, "A", "oracle", 6, tmp_path / "c.mcap").log)
     assert not np.array_equal(a.fields["q"][:100], c.fields["q"][:100])  # another seed, another run
 

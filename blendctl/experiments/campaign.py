@@ -19,13 +19,10 @@ campaign folder never mixes versions. One campaign writes a folder at a time (``
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
-import os
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -34,6 +31,7 @@ from typing import Any
 from blendctl import code_version
 from blendctl import recipe as rc
 from blendctl.errors import BlendctlError
+from blendctl.experiments.locks import folder_lock, write_atomic
 
 PAPER_VARIANTS = ("usb", "peg-ht", "peg-lt", "screw-big", "screw-small")
 """The paper's five process variants (Fig. 6, Fig. 7)."""
@@ -213,28 +211,6 @@ def read_result(path: Path) -> dict[str, Any] | None:
     return data
 
 
-def _write_atomic(path: Path, data: bytes, scratch: Path) -> None:
-    """Write ``data`` to ``path`` so that it is either absent, as before, or whole (os.replace)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = scratch / f"{path.parent.name}-{path.name}.{os.getpid()}.tmp"
-    with tmp.open("wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-
-
-@contextlib.contextmanager
-def _locked(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on the campaign folder for this process's lifetime in it."""
-    with (out / ".lock").open("w") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise BlendctlError(f"{out}: another `blendctl campaign` is writing here; wait for it") from None
-        yield
-
-
 def _check_campaign_file(out: Path, spec: CampaignSpec, version: str) -> str:
     """Write or update ``campaign.json``; return the campaign id.
 
@@ -267,7 +243,7 @@ def _check_campaign_file(out: Path, spec: CampaignSpec, version: str) -> str:
         "code_version": version,
         "invocations": [*(old.get("invocations", []) if old else []), entry],
     }
-    _write_atomic(path, json.dumps(data, indent=2).encode(), out / PARTIAL_DIR)
+    write_atomic(path, json.dumps(data, indent=2).encode(), out / PARTIAL_DIR)
     return str(data["id"])
 
 
@@ -305,7 +281,7 @@ def run_campaign(
         (out / PARTIAL_DIR).mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BlendctlError(f"--out {out}: cannot create the campaign folder ({exc.strerror})") from None
-    with _locked(out):
+    with folder_lock(out, "blendctl campaign"):
         campaign_id = _check_campaign_file(out, spec, version)
         for stale in (out / PARTIAL_DIR).iterdir():  # left by a killed campaign
             stale.unlink()
@@ -359,7 +335,7 @@ def _store(out: Path, task: RunTask, output: RunOutput, version: str) -> None:
     """Move a finished run into the campaign folder: the log first, then the result naming it."""
     scratch = out / PARTIAL_DIR
     log = log_path(out, task)
-    _write_atomic(log, output.log_bytes, scratch)
+    write_atomic(log, output.log_bytes, scratch)
     result = {
         **output.result,
         "log": str(log.relative_to(out)),
@@ -367,7 +343,7 @@ def _store(out: Path, task: RunTask, output: RunOutput, version: str) -> None:
         "recipe_source": task.source,
         "overrides": json.loads(task.metadata.get("overrides", "[]")),
     }
-    _write_atomic(result_path(out, task), json.dumps(result, indent=2).encode(), scratch)
+    write_atomic(result_path(out, task), json.dumps(result, indent=2).encode(), scratch)
 
 
 def parse_list(value: str | Sequence[str]) -> tuple[str, ...]:

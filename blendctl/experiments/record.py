@@ -16,17 +16,16 @@ so a second ``record`` on the same folder stops with a clear error instead of ra
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
 import os
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from blendctl import recipe as rc
 from blendctl.errors import BlendctlError
 from blendctl.executor import run_trial
+from blendctl.experiments.locks import folder_lock
 
 METHOD = "delayed_oracle"
 SEED_START = 1000
@@ -56,17 +55,6 @@ def _attempt(recipe: rc.Recipe, i: int, seed_start: int) -> tuple[str, int]:
     return names[i % len(names)], seed_start + i
 
 
-@contextlib.contextmanager
-def _locked(folder: Path) -> Iterator[None]:
-    """Hold an exclusive lock on ``folder`` (one ``record`` per variant folder at a time)."""
-    with (folder / ".lock").open("w") as handle:
-        try:
-            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise BlendctlError(f"{folder}: another `blendctl record` is writing here; wait for it") from None
-        yield
-
-
 def record_variant(
     recipe: rc.Recipe,
     recipe_text: str,
@@ -83,7 +71,7 @@ def record_variant(
     """
     folder = out / recipe.name
     (folder / ".partial").mkdir(parents=True, exist_ok=True)
-    with _locked(folder):
+    with folder_lock(folder, "blendctl record"):
         return _record(recipe, recipe_text, runs, folder, seed_start, progress)
 
 

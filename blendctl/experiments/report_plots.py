@@ -110,6 +110,16 @@ def plot_completion(rep: Report, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _groups(
+    rows: list[dict[str, Any]], what: str, value: str, keys: list[tuple[str, str]]
+) -> list[tuple[str, str, list[float]]]:
+    """(row[what], method, the non-missing row[value]s) for each (row[what], method) key."""
+    return [
+        (k, m, [r[value] for r in rows if (r[what], r["method"]) == (k, m) and r[value] is not None])
+        for k, m in keys
+    ]
+
+
 def _strip(ax: Any, groups: list[tuple[str, str, list[float]]]) -> None:
     """One column of points per (label, method) group, jittered deterministically."""
     for i, (_label, method, values) in enumerate(groups):
@@ -122,18 +132,7 @@ def _strip(ax: Any, groups: list[tuple[str, str, list[float]]]) -> None:
 def plot_tank(rep: Report, path: Path) -> Path:
     """Every run's tank minimum per variant and method (Fig. 5's question: does it stay above 0?)."""
     keys = list(dict.fromkeys((r["variant"], r["method"]) for r in rep.runs))
-    groups = [
-        (
-            v,
-            m,
-            [
-                r["tank_min_j"]
-                for r in rep.runs
-                if (r["variant"], r["method"]) == (v, m) and r["tank_min_j"] is not None
-            ],
-        )
-        for v, m in keys
-    ]
+    groups = _groups(rep.runs, "variant", "tank_min_j", keys)
     fig, axes = _figure(max(6.0, 0.6 * len(groups) + 2), 3.8)
     ax = axes[0]
     _strip(ax, groups)
@@ -157,18 +156,7 @@ def plot_switching(rep: Report, path: Path) -> Path:
             methods.index(k[1]) if k[1] in methods else 99,
         ),
     )
-    groups = [
-        (
-            k,
-            m,
-            [
-                r["delay_ms"]
-                for r in rep.switches
-                if (r["bo_kind"], r["method"]) == (k, m) and r["delay_ms"] is not None
-            ],
-        )
-        for k, m in keys
-    ]
+    groups = _groups(rep.switches, "bo_kind", "delay_ms", keys)
     fig, axes = _figure(max(6.0, 0.6 * len(groups) + 2), 4.0)
     ax = axes[0]
     _strip(ax, groups)
