@@ -640,10 +640,23 @@ def report(
     Logs that cannot count (corrupt, truncated, interrupted, another code version) are skipped and
     named; exit 2 only when nothing usable is left.
     """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from blendctl.experiments.report import COLUMNS, SECTIONS, build_report, collect, write_report
 
+    progress = Progress(
+        TextColumn("reading logs"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+        disable=not err.is_terminal,
+    )
+    bar = progress.add_task("read", total=None)
     try:
-        coll = collect(folder, version)
+        with progress:
+            coll = collect(folder, version, lambda i, n: progress.update(bar, completed=i, total=n))
         rep = build_report(coll)
         written = write_report(rep, out_dir or folder / "report", plots)
     except BlendctlError as exc:

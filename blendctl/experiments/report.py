@@ -25,7 +25,7 @@ import json
 import math
 import statistics
 from collections import Counter, defaultdict
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -221,12 +221,15 @@ def _duration(logged: float | None, t_s: Any) -> float:
     return float(t_s[-1]) if len(t_s) else 0.0
 
 
-def collect(folder: Path, code_version: str | None = None) -> Collection:
+def collect(
+    folder: Path, code_version: str | None = None, progress: Callable[[int, int], None] | None = None
+) -> Collection:
     """Every countable run under ``folder``, one per trial, of one code version and override set.
 
     Args:
         folder: Searched recursively for ``*.mcap``.
         code_version: Count only logs of this version (default: the one most logs have).
+        progress: Called with (logs read, logs found) after each log.
 
     Raises:
         ReportError: No folder, no logs, or none usable (the reasons are in the message).
@@ -238,11 +241,15 @@ def collect(folder: Path, code_version: str | None = None) -> Collection:
         raise ReportError(f"{folder}: no *.mcap run logs here; run `blendctl campaign --out {folder}` first")
     good: list[RunRecord] = []
     skipped: list[tuple[str, str]] = []
-    for p in paths:
+    for i, p in enumerate(paths):
         try:
             good.append(_record(p))
         except BlendctlError as exc:
             skipped.append((str(p), str(exc).removeprefix(f"{p}: ").splitlines()[0]))
+        except (KeyError, IndexError, TypeError, ValueError) as exc:  # events that no blendctl run writes
+            skipped.append((str(p), f"malformed events ({type(exc).__name__}: {exc})"))
+        if progress is not None:
+            progress(i + 1, len(paths))
     if not good:
         raise ReportError(_nothing(folder, skipped))
     groups = Counter((r.code_version, r.overrides) for r in good)
@@ -521,6 +528,7 @@ def build_report(coll: Collection) -> Report:
                 "seed": r.seed,
                 "bo_index": s.index,
                 "bo_kind": s.kind,
+                "has_truth": s.has_truth,
                 "switch_s": s.switch_s,
                 "true_end_s": s.true_end_s,
                 "delay_ms": None if s.delay_s is None else 1e3 * s.delay_s,

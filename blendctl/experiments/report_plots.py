@@ -149,14 +149,15 @@ def plot_tank(rep: Report, path: Path) -> Path:
 def plot_switching(rep: Report, path: Path) -> Path:
     """Switch minus true end of every BO with a true end, per BO kind and method (symlog ms)."""
     methods = list(dict.fromkeys(r["method"] for r in rep.speed or rep.switches))
+    judged = [r for r in rep.switches if r["has_truth"]]  # move-to-pose has no true end to compare
     keys = sorted(
-        dict.fromkeys((r["bo_kind"], r["method"]) for r in rep.switches),
+        dict.fromkeys((r["bo_kind"], r["method"]) for r in judged),
         key=lambda k: (
             BO_KINDS.index(k[0]) if k[0] in BO_KINDS else 99,
             methods.index(k[1]) if k[1] in methods else 99,
         ),
     )
-    groups = _groups(rep.switches, "bo_kind", "delay_ms", keys)
+    groups = _groups(judged, "bo_kind", "delay_ms", keys)
     fig, axes = _figure(max(6.0, 0.6 * len(groups) + 2), 4.0)
     ax = axes[0]
     _strip(ax, groups)
@@ -166,7 +167,7 @@ def plot_switching(rep: Report, path: Path) -> Path:
         )
         if n_none:
             ax.annotate(
-                f"{n_none} w/o true end",
+                f"{n_none} premature\n(no true end)",
                 (i, 0),
                 fontsize=6,
                 ha="center",
