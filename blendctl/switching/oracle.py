@@ -27,7 +27,7 @@ def true_end(bo: rc.BO, truth: dict[str, bool]) -> bool | None:
     flag = TRUE_END_FLAG.get(bo.kind)
     if flag is None or flag not in truth:
         return None
-    return truth[flag]
+    return bool(truth[flag])
 
 
 class OraclePolicy(SwitchingPolicy):
