@@ -449,7 +449,7 @@ def build_report(coll: Collection) -> Report:
     )
     for m, kind, model in keys:
         sw = [s for r in recs if r.method == m for s in r.switches if s.kind == kind]
-        delays = [1e3 * s.delay_s for s in sw if s.delay_s is not None]
+        delays = [round(1e3 * s.delay_s, 6) for s in sw if s.delay_s is not None]
         switching.append(
             {
                 "method": m,
@@ -531,7 +531,7 @@ def build_report(coll: Collection) -> Report:
                 "has_truth": s.has_truth,
                 "switch_s": s.switch_s,
                 "true_end_s": s.true_end_s,
-                "delay_ms": None if s.delay_s is None else 1e3 * s.delay_s,
+                "delay_ms": None if s.delay_s is None else round(1e3 * s.delay_s, 6),
             }
             for r in recs
             for s in r.switches
