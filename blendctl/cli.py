@@ -119,7 +119,7 @@ def run(
         Switch | None,
         typer.Option(
             "--switch",
-            help="Switching method [default: learned when the recipe's models exist, else oracle].",
+            help="Switching method (default: learned when the recipe's models exist, else oracle).",
         ),
     ] = None,
     seed: Annotated[
@@ -130,7 +130,7 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object per trial.")] = False,
     models: Annotated[
         Path | None,
-        typer.Option("--models", help="Folder of the learned models [default: the shipped models/]."),
+        typer.Option("--models", help="Folder of the learned models (default: the shipped models/)."),
     ] = None,
 ) -> None:
     """Run a process on the simulated Panda; one MCAP log per trial."""
@@ -495,7 +495,7 @@ def campaign(
     variants: Annotated[
         list[str] | None,
         typer.Option(
-            "--variants", help="Processes, comma-separated or repeated [default: the paper's five]."
+            "--variants", help="Processes, comma-separated or repeated (default: the paper's five)."
         ),
     ] = None,
     positions: Annotated[
@@ -521,10 +521,10 @@ def campaign(
     ] = None,
     backend: Annotated[str, typer.Option("--backend", help="local (process pool) or dask.")] = "local",
     address: Annotated[
-        str | None, typer.Option("--address", help="Dask scheduler address [default: start a local cluster].")
+        str | None, typer.Option("--address", help="Dask scheduler address (default: start a local cluster).")
     ] = None,
     models: Annotated[
-        Path | None, typer.Option("--models", help="Folder of the learned models [default: shipped].")
+        Path | None, typer.Option("--models", help="Folder of the learned models (default: shipped).")
     ] = None,
 ) -> None:
     """Run the paper's protocol (Sec. III): variants x positions x methods on the same seeds.
@@ -627,11 +627,11 @@ def report(
     folder: Annotated[Path, typer.Argument(help="A campaign folder, or any folder of run logs.")],
     out_dir: Annotated[
         Path | None,
-        typer.Option("--out", help="Where to write report.md, CSV, JSON, PNG [default: FOLDER/report]."),
+        typer.Option("--out", help="Where to write report.md, CSV, JSON, PNG (default: FOLDER/report)."),
     ] = None,
     version: Annotated[
         str | None,
-        typer.Option("--code-version", help="Count only logs of this code version [default: most logs']."),
+        typer.Option("--code-version", help="Count only logs of this code version (default: most logs')."),
     ] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG plots.")] = True,
 ) -> None:
@@ -683,7 +683,7 @@ def report(
 @app.command()
 def plot(
     log: Annotated[Path, typer.Argument(help="An MCAP run log (a truncated one plots too).")],
-    png: Annotated[Path | None, typer.Option("--out", help="PNG to write [default: beside the log].")] = None,
+    png: Annotated[Path | None, typer.Option("--out", help="PNG to write (default: beside the log).")] = None,
 ) -> None:
     """Draw one run as Fig. 4 / Fig. 5: blend weights, E_KE, E_PE, tank energy, detector, BO marks."""
     from blendctl.experiments.plot import plot_run
