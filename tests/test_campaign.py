@@ -242,6 +242,12 @@ def test_campaign_refuses_bad_specs_and_a_folder_of_other_overrides(reference: P
     other = CampaignSpec(variants=("touch",), positions=("A",), methods=("oracle",), trials=1)
     with pytest.raises(BlendctlError, match="must not mix"):
         run_campaign(other, copy, workers=1)
+    from dataclasses import replace
+
+    from blendctl.recipe import models_dir
+
+    with pytest.raises(BlendctlError, match="--models"):  # learned runs of other models must not mix either
+        run_campaign(replace(SPEC, models_dir=str(models_dir())), copy, workers=1)
     with pytest.raises(BlendctlError, match="unknown 'slurm'"):
         run_campaign(SPEC, copy, workers=1, backend="slurm")
 

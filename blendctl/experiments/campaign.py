@@ -23,7 +23,7 @@ import json
 import time
 import uuid
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -229,12 +229,16 @@ def _check_campaign_file(out: Path, spec: CampaignSpec, version: str) -> str:
             ) from None
         if not isinstance(old, dict) or "id" not in old:
             raise BlendctlError(f"{path}: not a blendctl campaign file; use another --out")
-        if list(old.get("spec", {}).get("overrides", [])) != list(spec.overrides):
-            raise BlendctlError(
-                f"{out} holds a campaign with --set {old['spec'].get('overrides') or '(none)'}, not "
-                f"{list(spec.overrides) or '(none)'}: runs under other overrides must not mix; "
-                "use another --out"
-            )
+        spec_before = old.get("spec")
+        before: dict[str, Any] = spec_before if isinstance(spec_before, dict) else {}
+        settings = {"overrides": ("--set", list(spec.overrides)), "models_dir": ("--models", spec.models_dir)}
+        for key, (option, mine) in settings.items():
+            theirs = before.get(key, [] if key == "overrides" else None)
+            if theirs != mine:
+                raise BlendctlError(
+                    f"{out} holds a campaign with {option} {theirs or '(none)'}, not {mine or '(none)'}: "
+                    "runs under other settings must not mix; use another --out"
+                )
     entry = {"at": now, "code_version": version, "spec": asdict(spec)}
     data = {
         "id": old["id"] if old else uuid.uuid4().hex[:12],
@@ -299,19 +303,7 @@ def run_campaign(
             progress(state, f"{state.kept} runs kept, {len(pending)} to run")
         if not pending:
             return state
-        pending = [
-            RunTask(
-                t.variant,
-                t.position,
-                t.method,
-                t.seed,
-                t.recipe_text,
-                t.source,
-                t.models_dir,
-                {**t.metadata, "campaign_id": campaign_id},
-            )
-            for t in pending
-        ]
+        pending = [replace(t, metadata={**t.metadata, "campaign_id": campaign_id}) for t in pending]
         with open_backend(backend, workers, address) as engine:
             for task, outcome in engine.run(pending):
                 name = f"{task.variant}/{task.stem}"
