@@ -30,6 +30,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from blendctl import recipe as rc
 from blendctl.errors import BlendctlError
 from blendctl.experiments.campaign import METHODS, PAPER_VARIANTS
@@ -306,8 +308,8 @@ def _stats(values: list[float]) -> tuple[float | None, float | None]:
 
 
 def _pct(values: list[float], q: float) -> float:
-    s = sorted(values)
-    return s[min(len(s) - 1, max(0, round(q * (len(s) - 1))))]
+    """The ``q`` quantile, an observed value (the nearest rank)."""
+    return float(np.percentile(values, 100.0 * q, method="nearest"))
 
 
 @dataclass

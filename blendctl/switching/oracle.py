@@ -27,7 +27,7 @@ def true_end(bo: rc.BO, truth: dict[str, bool]) -> bool | None:
     flag = TRUE_END_FLAG.get(bo.kind)
     if flag is None or flag not in truth:
         return None
-    return bool(truth[flag])
+    return truth[flag]  # a plain bool: GroundTruth.update coerces every fixture flag
 
 
 class OraclePolicy(SwitchingPolicy):
