@@ -200,6 +200,10 @@ def test_report_agrees_with_a_hand_count_of_the_result_files(reference: Path) ->
                 delays.append(1e3 * (e["t_s"] - true_end[e["index"]]))
     row = next(s for s in rep.switching if (s["method"], s["bo_kind"]) == ("learned", "establish_contact"))
     assert row["decided_by"] == "model establish_contact"
+    decided = {(s["method"], s["bo_kind"]): s["decided_by"] for s in rep.switching}
+    assert decided[("oracle", "establish_contact")] == "ground truth"
+    assert decided[("oracle", "move_to_pose")] == "recipe condition"  # no true end to switch on
+    assert decided[("baseline", "move_to_pose")] == "position threshold"
     assert row["n"] >= len(delays) > 0
     assert row["min_ms"] == pytest.approx(min(delays)) and row["max_ms"] == pytest.approx(max(delays))
     # the real-time factor: simulated over loop wall time, summed per method

@@ -307,6 +307,17 @@ def _stats(values: list[float]) -> tuple[float | None, float | None]:
     return statistics.fmean(values), (statistics.stdev(values) if len(values) > 1 else None)
 
 
+def _decided_by(method: str, kind: str, model: str | None) -> str:
+    """What ends a BO of ``kind`` under ``method``: a Table II model, the truth, a recipe condition."""
+    if method == "learned" and model:
+        return f"model {model}"
+    if method in ("oracle", "delayed_oracle") and kind in TRUE_END_FLAG:
+        return "ground truth" if method == "oracle" else "ground truth + hold"
+    if method in ("learned", "oracle", "delayed_oracle"):
+        return "recipe condition"
+    return "position threshold" if method == "baseline" else method
+
+
 def _pct(values: list[float], q: float) -> float:
     """The ``q`` quantile, an observed value (the nearest rank)."""
     return float(np.percentile(values, 100.0 * q, method="nearest"))
@@ -456,9 +467,7 @@ def build_report(coll: Collection) -> Report:
             {
                 "method": m,
                 "bo_kind": kind,
-                "decided_by": f"model {model}"
-                if m == "learned" and model
-                else ("recipe condition" if m in ("learned", "oracle") else m),
+                "decided_by": _decided_by(m, kind, model),
                 "n": len(sw),
                 "no_true_end": sum(s.true_end_s is None for s in sw) if kind in TRUE_END_FLAG else None,
                 "early": sum(d < 0 for d in delays),
