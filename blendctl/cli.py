@@ -7,6 +7,7 @@ and the field, never a traceback), 130 interrupted.
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from datetime import datetime
@@ -239,62 +240,94 @@ def record(
         "logs/train"
     ),
     seed_start: Annotated[
-        int, typer.Option("--seed-start", min=11, help="First seed (never an evaluation seed 1-10).")
-    ] = 1000,
+        int | None,
+        typer.Option(
+            "--seed-start",
+            help="First seed of every listed variant (default: each variant its own block: usb 1000, "
+            "peg-lt 2000, peg-ht 3000, screw-small 4000, screw-big 5000, touch 6000, another recipe one "
+            "derived from its name). Its 3 x --runs seeds may not meet the evaluation (1-10) or tuning "
+            "(101-105) seeds.",
+            show_default=False,
+        ),
+    ] = None,
+    workers: Annotated[
+        int, typer.Option("--workers", min=1, help="Worker processes, shared by all variants.")
+    ] = min(2, os.cpu_count() or 1),
 ) -> None:
-    """Record successful delayed-oracle runs at the training positions (training data, Sec. III.A)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+    """Record successful delayed-oracle runs at the training positions (training data, Sec. III.A).
 
-    from blendctl.recipe import load_recipe, resolve_process
+    Resumable: run the same command again after Ctrl-C or a crash; finished runs are kept and
+    noted failures skipped. The first --runs successes in attempt order are kept, whatever the workers.
+    """
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TaskID,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
 
-    try:
-        from blendctl.experiments.record import record_variant
-    except KeyboardInterrupt:
-        err.print("[yellow]interrupted[/] before any run started")
-        raise typer.Exit(130) from None
-    try:
-        paths = [resolve_process(v) for v in variants]
-        recipes = [(load_recipe(p), p.read_text(encoding="utf-8")) for p in paths]
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except BlendctlError as exc:
-        raise _fail(exc) from None
-    except OSError as exc:
-        raise _fail(BlendctlError(f"--out {out_dir}: cannot create the folder ({exc.strerror})")) from None
-    table = Table(title=f"recorded under {out_dir}")
-    for col in ("variant", "successes", "attempts", "failed", "folder"):
-        table.add_column(col)
+    from blendctl.experiments.record import RecordState, record_variants
+
+    started = time.monotonic()
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
-        TextColumn("{task.fields[last]}"),
+        TextColumn("{task.fields[attempts]} attempts, {task.fields[failed]} failed"),
         TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[last]}"),
         console=err,
+        disable=not err.is_terminal,
     )
+    bars: dict[str, TaskID] = {}
+
+    def report(state: RecordState, line: str) -> None:
+        if state.variant not in bars:  # its first report: what earlier invocations left
+            bars[state.variant] = progress.add_task(
+                f"record {state.variant}",
+                total=state.target,
+                completed=state.successes,
+                attempts=0,
+                failed=0,
+                last="",
+            )
+        progress.update(
+            bars[state.variant],
+            completed=state.successes,
+            attempts=state.attempts,
+            failed=state.failed,
+            last=line,
+        )
+        if not err.is_terminal:  # a log file or CI: one plain line per attempt instead of the live bars
+            err.print(
+                f"[{state.variant} {state.successes}/{state.target}] {state.attempts} attempts, "
+                f"{state.failed} failed, {time.monotonic() - started:.0f} s: {line}",
+                highlight=False,
+                markup=False,
+                soft_wrap=True,
+            )
+
     try:
         with progress:
-            for recipe, text in recipes:
-                task = progress.add_task(f"record {recipe.name}", total=runs, last="")
-
-                def report(_v: str, done: int, attempts: int, what: str, task: TaskID = task) -> None:
-                    progress.update(task, completed=done, last=f"{attempts} attempts; {what}")
-
-                summary = record_variant(recipe, text, runs, out_dir, seed_start, report)
-                progress.update(task, completed=summary.successes)
-                table.add_row(
-                    summary.variant,
-                    str(summary.successes),
-                    str(summary.attempts),
-                    str(summary.failed),
-                    str(summary.folder),
-                )
+            summaries = record_variants(variants, runs, out_dir, workers, seed_start, report)
     except KeyboardInterrupt:
         raise _resumable_interrupt() from None
     except BlendctlError as exc:
         raise _fail(exc) from None
     except OSError as exc:
-        raise _fail(BlendctlError(f"writing the recorded logs failed: {exc}")) from None
+        raise _fail(BlendctlError(f"writing the recorded logs under {out_dir} failed: {exc}")) from None
+    table = Table(title=f"recorded under {escape(str(out_dir))}")
+    for col in ("variant", "successes", "attempts", "failed", "kept from before", "seeds"):
+        table.add_column(col)
+    for s in summaries:
+        seeds = f"{s.seed_start}-{s.seed_start + s.attempts - 1}"
+        table.add_row(s.variant, str(s.successes), str(s.attempts), str(s.failed), str(s.kept), seeds)
     out.print(table)
+    out.print(f"wall time {time.monotonic() - started:.1f} s ({workers} workers)", highlight=False)
 
 
 @app.command()
@@ -335,17 +368,46 @@ def train(
     out_dir: Annotated[
         Path, typer.Option("--out", help="Folder for the NAME.safetensors + NAME.json.")
     ] = Path("models"),
-    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the split, windows and weights.")] = 0,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the windows and weights.")] = 0,
     budget_s: Annotated[
-        float | None, typer.Option("--budget-s", min=1.0, help="Time budget per model [s] (default: 140).")
+        float | None,
+        typer.Option("--budget-s", min=1.0, help="Wall time per model on the workers, in s (default: 140)."),
+    ] = None,
+    max_runs: Annotated[
+        int | None,
+        typer.Option("--max-runs", min=2, help="Runs per model at most (default: 40, the paper's count)."),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", min=1, help="Training processes at once (default: 2).")
+    ] = None,
+    transform: Annotated[
+        str | None,
+        typer.Option("--transform", help="Input transform: relative (default) or absolute (the raw PQMs)."),
     ] = None,
 ) -> None:
-    """Train the BiLSTM detectors on labelled logs and write them to --out."""
+    """Train the BiLSTM detectors on labelled logs (leaving one training position out at a time
+    to choose the epoch and to measure transfer) and write them to --out."""
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-    from blendctl.memory.train import DEFAULT_BUDGET_S, EpochStats, TrainConfig, train_models
+    from blendctl.memory.features import TRANSFORMS
+    from blendctl.memory.train import (
+        DEFAULT_BUDGET_S,
+        MAX_RUNS_PER_MODEL,
+        WORKERS,
+        EpochStats,
+        TrainConfig,
+        train_models,
+    )
 
-    config = TrainConfig(seed=seed, budget_s=budget_s or DEFAULT_BUDGET_S)
+    if transform is not None and transform not in TRANSFORMS:
+        raise _fail(BlendctlError(f"--transform {transform!r}: choose one of {', '.join(TRANSFORMS)}"))
+    config = TrainConfig(
+        seed=seed,
+        budget_s=budget_s or DEFAULT_BUDGET_S,
+        max_runs=max_runs or MAX_RUNS_PER_MODEL,
+        workers=workers or WORKERS,
+        **({"transform": transform} if transform else {}),
+    )
     progress = Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -353,19 +415,20 @@ def train(
         TimeElapsedColumn(),
         console=err,
     )
-    tasks: dict[str, TaskID] = {}
+    tasks: dict[tuple[str, str], TaskID] = {}
 
     def note(msg: str) -> None:
         progress.console.print(f"[yellow]note:[/] {escape(msg)}", highlight=False, soft_wrap=True)
 
     def on_epoch(s: EpochStats) -> None:
-        if s.model not in tasks:
-            tasks[s.model] = progress.add_task(s.model, total=s.max_epochs, info="")
-        info = (
-            f"epoch {s.epoch}/{s.max_epochs}  train {s.train_loss:.4f}  val {s.val_loss:.4f}  "
-            f"best {s.best_val_loss:.4f}  {s.elapsed_s:.0f} s"
-        )
-        progress.update(tasks[s.model], completed=s.epoch, total=s.max_epochs, info=info)
+        key = (s.model, s.job)
+        if key not in tasks:
+            label = f"{s.model} {'final' if s.job == 'all' else 'without ' + s.job}"
+            tasks[key] = progress.add_task(label, total=s.max_epochs, info="")
+        info = f"epoch {s.epoch}/{s.max_epochs}  train {s.train_loss:.4f}"
+        if s.val_loss is not None:
+            info += f"  held-out {s.val_loss:.4f}  early {s.early}  missed {s.misses}"
+        progress.update(tasks[key], completed=s.epoch, total=s.max_epochs, info=info)
 
     try:
         with progress:
@@ -381,28 +444,39 @@ def train(
     def ms(v: float | None) -> str:
         return "-" if v is None else f"{1e3 * v:.0f}"
 
-    table = Table(title=f"trained detectors (seed {seed}), written to {escape(str(out_dir))}")
-    cols = ("model", "runs tr/val", "epochs (best)", "val loss", "val acc", "fired", "early", "missed")
+    table = Table(
+        title=f"trained detectors (seed {seed}), written to {escape(str(out_dir))}: "
+        "leave-one-position-out replay at the chosen epoch"
+    )
+    cols = ("model", "runs", "positions", "epoch (of)", "held-out loss", "fired", "early", "missed")
     for col in (*cols, "Δt median \\[ms]", "Δt p95 \\[ms]", "time \\[s]"):
         table.add_column(col, justify="left" if col == "model" else "right")
     for _, side in written:
         tr, det, val = side["training"], side["detector"], side["validation"]
         data = side["training_data"]
+        loss = (
+            "-"
+            if val["loss"] is None
+            else f"{val['loss']:.3f}" + (" (chance!)" if val["near_chance"] else "")
+        )
         table.add_row(
             side["model"],
-            f"{data['train']['n_runs']}/{data['validation']['n_runs']}",
-            f"{tr['epochs_run']} ({tr['best_epoch']})",
-            f"{val['loss']:.4f}",
-            f"{val['accuracy']:.3f}",
+            str(data["selected_of"]),
+            str(len(data["positions"])),
+            f"{tr['chosen_epoch']} ({tr['epochs_run']})",
+            loss,
             f"{det['fired']}/{det['n_segments']}",
             str(det["early"]),
             str(det["misses"]),
             ms(det["delay_median_s"]),
             ms(det["delay_p95_s"]),
-            f"{tr['total_time_s']:.0f}",
+            f"{tr['training_time_s']:.0f}",
         )
     out.print(table)
-    out.print("Δt: fire time minus true end on the held-out runs (replayed at the recipe's detector rate)")
+    out.print(
+        "Δt: fire time minus true end, each run replayed at the recipe's detector rate by the fold "
+        "that did not train at its position"
+    )
 
 
 @app.command()
@@ -532,7 +606,6 @@ def campaign(
     Resumable: run the same command again after Ctrl-C or a crash and only the missing runs run.
     Then `blendctl report OUT`.
     """
-    import os
 
     from rich.progress import (
         BarColumn,

@@ -14,10 +14,18 @@ positions:
   # Paper Sec. III.B: x_A, x_B = hole-mouth position [m] + vector part of the tool-down quaternion.
   A: [0.465, -0.156, 0.094, 0.962, -0.275, -0.002]
   B: [0.381, 0.192, 0.025, 0.955, -0.297, -0.003]
-  training:  # >= 2 cm from A and B; heights >= 22 mm so the hole and its floor fit above the table
-    T1: [0.52, 0.00, 0.06, 0.962, -0.275, -0.002]
-    T2: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
-    T3: [0.36, -0.10, 0.08, 0.960, -0.280, -0.002]
+  training:
+    # Around A and B, bracketing them in x (0.33-0.50 m), y (-0.20-0.25 m) and height
+    # (23-140 mm), each at least 5 cm from both (min_separation_m); A-side poses take A's tool
+    # orientation, B-side ones B's. Heights >= 22 mm + the 0.5 mm height tolerance, so a 20 mm
+    # deep hole and its floor fit above the table; B's 25 mm is close to that floor already.
+    # Chosen from the workspace alone, before any run (the same five for every process).
+    T1: [0.42, 0.08, 0.04, 0.955, -0.297, -0.003]
+    T2: [0.36, -0.10, 0.08, 0.960, -0.285, -0.002]
+    T3: [0.50, -0.20, 0.023, 0.962, -0.275, -0.002]
+    T4: [0.43, -0.11, 0.14, 0.962, -0.275, -0.002]
+    T5: [0.33, 0.25, 0.05, 0.955, -0.297, -0.003]
+  min_separation_m: 0.05
 bos:
   - kind: move_to_pose
     gains:  # Table I, BO1

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import struct
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -26,11 +27,10 @@ from blendctl.memory.dataset import (
     Sampling,
     TrainingDataError,
     draw_windows,
-    input_stats,
+    hard_negatives,
     load_runs,
     replay_ends,
     select_runs,
-    split_runs,
 )
 from blendctl.memory.detector import Detector, MovingAverageTrigger, first_fire
 from blendctl.memory.label import LABELLER, BOLabel, RunLabels, write_labels
@@ -43,7 +43,7 @@ from blendctl.memory.model import (
     n_parameters,
     save_model,
 )
-from blendctl.memory.train import TrainConfig, detector_metrics, train_model
+from blendctl.memory.train import TrainConfig, detector_metrics, feature_stats, train_model
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import RunLogWriter, read_run
 
@@ -114,10 +114,13 @@ def _standin_label(log: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def log_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Five labelled synthetic runs (true ends 1.6-2.0 s) and one unlabelled."""
+    """Five labelled synthetic runs (true ends 1.6-2.0 s) at three training positions, and one
+    unlabelled."""
     folder = tmp_path_factory.mktemp("memlogs")
     for i in range(5):
-        _standin_label(_write_log(folder / f"touch-T1-{1000 + i}.mcap", 1000 + i, true_end_s=1.6 + 0.1 * i))
+        pos = f"T{1 + i % 3}"
+        log = folder / f"touch-T1-{1000 + i}.mcap"
+        _standin_label(_write_log(log, 1000 + i, true_end_s=1.6 + 0.1 * i, position=pos))
     _write_log(folder / "touch-T2-1100.mcap", 1100, true_end_s=1.7)
     return folder
 
@@ -128,7 +131,9 @@ def runs(log_dir: Path) -> list[LabelledRun]:
 
 
 def _tiny_config(seed: int = 0, epochs: int = 3) -> TrainConfig:
-    return TrainConfig(seed=seed, budget_s=1e6, max_epochs=epochs, sampling=Sampling(4, 4), patience=100)
+    return TrainConfig(
+        seed=seed, budget_s=1e6, max_epochs=epochs, sampling=Sampling(4, 4, 2), workers=1, eval_every=1
+    )
 
 
 # --- model and files -------------------------------------------------------------------------
@@ -146,7 +151,7 @@ def test_model_size_and_output_shape() -> None:
 
 def test_standardisation_uses_stored_statistics() -> None:
     torch.manual_seed(0)
-    model = BiLSTMDetector().eval()
+    model = BiLSTMDetector(transform="absolute").eval()  # the statistics are of the features
     x = torch.randn(2, 50, 32)
     mean, std = torch.linspace(-3, 3, 32), torch.linspace(0.5, 4, 32)
     y0 = model(x)
@@ -188,7 +193,8 @@ def _edit_sidecar(path: Path, **changes: Any) -> None:
     [
         ({"window": 400}, "window"),
         ({"input_size": 31}, "input_size"),
-        ({"format_version": 2}, "format_version"),
+        ({"format_version": 1}, "format_version"),
+        ({"input_transform": "polar"}, "input_transform"),
         ({"model": "plug"}, "plug"),
         ({"kinds": ["find_hole"]}, "kinds"),
         ({"input_std": [1.0] * 31}, "input_std"),
@@ -285,17 +291,6 @@ def _empty(tmp_path: Path) -> Path:
     return folder
 
 
-def test_split_is_by_run_and_deterministic(runs: list[LabelledRun]) -> None:
-    train, val = split_runs(runs, seed=3)
-    assert {r.name for r in train}.isdisjoint(r.name for r in val)
-    assert len(train) + len(val) == len(runs) and len(val) == 1
-    again = split_runs(list(reversed(runs)), seed=3)
-    assert [r.name for r in again[1]] == [r.name for r in val]
-    assert len({split_runs(runs, seed=s)[1][0].name for s in range(10)}) > 1
-    with pytest.raises(TrainingDataError, match="at least 2"):
-        split_runs(runs[:1], seed=0)
-
-
 def test_select_runs_caps_the_count(runs: list[LabelledRun]) -> None:
     assert len(select_runs(runs, "establish_contact", seed=0, max_runs=3)) == 3
     assert select_runs(runs, "establish_contact", 0, 3) == select_runs(runs, "establish_contact", 0, 3)
@@ -305,29 +300,70 @@ def test_select_runs_caps_the_count(runs: list[LabelledRun]) -> None:
 def test_windows_are_labelled_at_the_label(runs: list[LabelledRun]) -> None:
     run = runs[0]
     seg = run.segments_for("establish_contact")[0]
-    x, y = draw_windows([run], "establish_contact", np.random.default_rng(0), Sampling(16, 16, 0.1))
+    counts: dict[str, int] = {}
+    x, y = draw_windows(
+        [run], "establish_contact", np.random.default_rng(0), Sampling(16, 16, 0, 0.1), counts
+    )
     assert x.shape == (32, WINDOW, 32) and y.shape == (32,)
-    # windows reach back before the segment start; the label follows the window's last sample
+    # windows reach back before the segment start; the label follows the window's last sample;
+    # no window ends in the blend in (before the BO is current): the online detector never sees those
     for window, label in zip(x, y, strict=True):
         j = int(np.flatnonzero((run.pqm == window[-1]).all(axis=1))[0])
-        assert seg.start <= j <= seg.end
+        assert seg.current <= j <= seg.end
         np.testing.assert_array_equal(window, run.pqm[j - WINDOW + 1 : j + 1])
         assert label == float(j >= seg.label)
     assert 0 < y.mean() < 1
+    assert counts["positive"] == int(y.sum()) and sum(counts.values()) == len(y)
     # before the run's first sample the history is that sample repeated
     w = run.windows(np.array([3]))[0]
     np.testing.assert_array_equal(w[: WINDOW - 4], np.repeat(run.pqm[:1], WINDOW - 4, axis=0))
     np.testing.assert_array_equal(w[-4:], run.pqm[:4])
 
 
-def test_input_stats_from_given_runs_only(runs: list[LabelledRun]) -> None:
-    mean, std = input_stats(runs[:2], "establish_contact")
-    assert mean.shape == std.shape == (32,)
-    seg = runs[0].segments_for("establish_contact")[0]
-    assert seg.start - WINDOW + 1 >= 0
-    both = np.concatenate([r.pqm[r.segments[0].start - WINDOW + 1 : r.segments[0].end + 1] for r in runs[:2]])
-    np.testing.assert_allclose(mean, both.mean(axis=0), atol=1e-5)
-    np.testing.assert_allclose(std, both.std(axis=0), rtol=1e-4)
+def _with(run: LabelledRun, **changes: Any) -> LabelledRun:
+    fields = {k: v for k, v in run.__dict__.items() if k != "_padded"}
+    return LabelledRun(**{**fields, **changes})
+
+
+def test_hard_negatives_are_pressed_and_still_or_at_the_edge(runs: list[LabelledRun]) -> None:
+    run = max(runs, key=lambda r: r.segments[0].label)  # current 1.5 s, label 2.0 s
+    seg = run.segments_for("establish_contact")[0]
+    pqm = run.pqm.copy()
+    pqm[:, 6:9] = 0.01  # moving at 17 mm/s everywhere ...
+    pqm[seg.current + 10 : seg.current + 160, 6:9] = 0.0  # ... except 150 ms standing still
+    pqm[seg.current : seg.label, 12:15] = 2.0  # pressed
+    still_run = _with(run, pqm=pqm)
+    still, edge = hard_negatives(still_run, seg, 0.1, 1e-3)
+    # still: the 100 ms mean speed is below 1 mm/s only where (nearly) all the span stood still
+    assert len(still) > 40 and np.all((still >= seg.current + 100) & (still < seg.current + 170))
+    assert len(edge) == 100 and np.all((edge >= seg.label - 100) & (edge < seg.label))
+    counts: dict[str, int] = {}
+    draw_windows([still_run], "establish_contact", np.random.default_rng(1), Sampling(0, 0, 20, 0.1), counts)
+    assert counts["hard_negative_still"] + counts["hard_negative_edge"] == 20
+
+
+def test_segment_done_on_arrival_gives_positives_only(runs: list[LabelledRun]) -> None:
+    run = runs[0]
+    seg = run.segments_for("establish_contact")[0]
+    arrived = type(seg)(**{**seg.__dict__, "label": seg.start, "on_arrival": True})
+    counts: dict[str, int] = {}
+    rng = np.random.default_rng(2)
+    _, y = draw_windows(
+        [_with(run, segments=(arrived,))], "establish_contact", rng, Sampling(8, 8, 8), counts
+    )
+    assert len(y) == 16 and np.all(y == 1) and counts["positive_on_arrival"] == 16
+
+
+def test_feature_stats_are_of_the_transformed_windows(runs: list[LabelledRun]) -> None:
+    x, _ = draw_windows(runs[:2], "establish_contact", np.random.default_rng(0), Sampling(4, 4, 0))
+    model = BiLSTMDetector()
+    mean, std = feature_stats(model, x)
+    with torch.inference_mode():
+        f = model.input_features(torch.from_numpy(x)).double().numpy()
+    assert np.all(f[:, 0, 18:25] == 0)  # joint torques relative to the window's start
+    flat = f.reshape(-1, 32)
+    np.testing.assert_allclose(mean, flat.mean(axis=0), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(std, flat.std(axis=0), rtol=1e-3, atol=1e-6)
 
 
 def test_replay_runs_every_n_steps(runs: list[LabelledRun]) -> None:
@@ -358,19 +394,35 @@ def test_moving_average_rule_online_and_replayed() -> None:
 def test_tiny_training_lowers_the_loss_and_is_deterministic(runs: list[LabelledRun]) -> None:
     a = train_model("establish_contact", runs, _tiny_config(seed=5, epochs=3))
     b = train_model("establish_contact", runs, _tiny_config(seed=5, epochs=3))
-    losses = [h.train_loss for h in a.history]
-    assert losses[-1] < losses[0]
+    final = [h for h in a.history if h.job == "all"]
+    assert final[-1].train_loss < final[0].train_loss
     assert [h.val_loss for h in a.history] == [h.val_loss for h in b.history]
     for key, value in a.model.state_dict().items():
         assert torch.equal(value, b.model.state_dict()[key]), key
     side = a.sidecar
-    assert side["training_data"]["split"] == "by run"
-    assert set(side["training_data"]["validation"]["runs"]).isdisjoint(side["training_data"]["train"]["runs"])
+    assert side["training_data"]["split"] == "leave one training position out"
+    assert side["training_data"]["positions"] == ["T1", "T2", "T3"]
     assert side["training_data"]["label_source"] == [LABELLER]
+    # one fold per training position; each replays the runs at the position it did not train at
+    folds = side["lopo"]["folds"]
+    assert [f["held_out"] for f in folds] == ["T1", "T2", "T3"]
+    assert [f["runs_held_out"] for f in folds] == [2, 2, 1]
+    assert all(f["runs_train"] + f["runs_held_out"] == 5 for f in folds)
     det = side["detector"]
-    assert det["n_segments"] == 1 and det["fired"] + det["misses"] == 1
+    assert det["n_segments"] == 5 and det["fired"] + det["misses"] == 5
+    assert {r["position"] for r in det["segments"]} == {"T1", "T2", "T3"}
     assert {"delay_median_s", "delay_p95_s", "early"} <= set(det)
-    assert side["training"]["epochs_run"] == 3 and side["training"]["threads"] >= 1
+    tr = side["training"]
+    assert tr["epochs_run"] == 3 and 2 <= tr["chosen_epoch"] <= 3 and tr["threads"] >= 1
+    assert set(tr["curves"]) == {"T1", "T2", "T3", "all"}
+
+
+def test_training_in_worker_processes_gives_the_same_model(runs: list[LabelledRun]) -> None:
+    one = train_model("establish_contact", runs, _tiny_config(seed=2, epochs=2))
+    two = train_model("establish_contact", runs, replace(_tiny_config(seed=2, epochs=2), workers=2))
+    for key, value in one.model.state_dict().items():
+        assert torch.equal(value, two.model.state_dict()[key]), key
+    assert one.sidecar["lopo"] == two.sidecar["lopo"]
 
 
 def test_detector_metrics_count_early_fires_and_misses(runs: list[LabelledRun]) -> None:
@@ -406,8 +458,8 @@ def test_detector_predicts_like_the_model(tmp_path: Path, runs: list[LabelledRun
 def test_train_refuses_an_empty_training_set(runs: list[LabelledRun]) -> None:
     with pytest.raises(TrainingDataError, match="find_hole"):
         train_model("find_hole", runs, _tiny_config())
-    with pytest.raises(TrainingDataError, match="at least 2"):
-        train_model("establish_contact", runs[:1], _tiny_config())
+    with pytest.raises(TrainingDataError, match="two or more"):
+        train_model("establish_contact", [r for r in runs if r.position == "T1"], _tiny_config())
 
 
 # --- CLI -------------------------------------------------------------------------------------
@@ -426,10 +478,12 @@ def test_cli_train_writes_models(log_dir: Path, tmp_path: Path) -> None:
     # a named model without enough runs is bad input
     result = CliRunner().invoke(app, ["train", "plug", "--logs", str(log_dir), "--out", str(tmp_path)])
     assert result.exit_code == 2 and "plug (0)" in result.output
-    # a 1 s budget allows an epoch or two of 4 windows per segment: seconds
+    # a 1 s budget allows an epoch of 8 windows per segment: seconds
     args = ["train", "establish_contact", "--logs", str(log_dir), "--out", str(tmp_path), "--budget-s", "1"]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "no labels file" in result.output and "trained detectors" in result.output
     _, side = load_model(tmp_path / "establish_contact", kind="establish_contact")
-    assert side["training"]["epochs_run"] >= 1 and side["detector"]["n_segments"] == 1
+    assert (
+        side["training"]["epochs_run"] >= 1 and side["detector"]["n_segments"] == 5
+    )  # every run held out once

@@ -1,8 +1,9 @@
-"""Where a campaign's runs execute: a local process pool (default) or a Dask cluster.
+"""Where a campaign's (and a record's) runs execute: a local process pool (default) or a Dask cluster.
 
 Both call :func:`execute` on a worker for each :class:`~blendctl.experiments.campaign.RunTask`
 and hand back the result with the log's bytes, so workers need no shared file system and only
-the campaign's own process writes into its folder.
+the campaign's own process writes into its folder. A campaign submits all its runs at once
+(``Engine.run``); ``record`` decides what to run next from what finished (``Engine.stream``).
 
 Known traps of parallel workers, handled here once for every backend (:func:`prepare_worker`):
 
@@ -26,7 +27,7 @@ import signal
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Generator, Iterable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Protocol
@@ -89,11 +90,36 @@ def execute(task: RunTask) -> RunOutput:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+Finished = Generator[tuple[RunTask, RunOutput | BaseException], None, None]
+"""Each task with its output (or what it raised), as runs finish, in any order."""
+
+Feed = Callable[[], Iterable[RunTask]]
+"""Called at the start and after each finished run (its result already handed on): what to submit now."""
+
+
+def _once(tasks: Sequence[RunTask]) -> Feed:
+    """A feed that gives ``tasks`` at the start and nothing after."""
+    todo = list(tasks)
+
+    def feed() -> list[RunTask]:
+        given = todo.copy()
+        todo.clear()
+        return given
+
+    return feed
+
+
 class Engine(Protocol):
     """A started backend."""
 
-    def run(self, tasks: Sequence[RunTask]) -> Iterator[tuple[RunTask, RunOutput | BaseException]]:
-        """Yield each task with its output (or what it raised) as runs finish, in any order."""
+    def run(self, tasks: Sequence[RunTask]) -> Finished:
+        """Submit all tasks; yield each as it finishes."""
+        ...
+
+    def stream(self, feed: Feed) -> Finished:
+        """Submit what ``feed`` gives, at the start and after each finished run; yield each run as it
+        finishes. Ends when nothing runs and ``feed`` gives nothing (a caller deciding what to run next
+        from the results so far, as ``record`` does)."""
         ...
 
 
@@ -123,16 +149,31 @@ class LocalPool:
             initargs=(os.getpid(),),
         )
 
-    def run(self, tasks: Sequence[RunTask]) -> Iterator[tuple[RunTask, RunOutput | BaseException]]:
+    def run(self, tasks: Sequence[RunTask]) -> Finished:
         """Submit all tasks; yield them as they finish. Ctrl-C stops the running ones (their logs close)."""
-        futures: dict[Future[RunOutput], RunTask] = {self._pool.submit(execute, t): t for t in tasks}
+        return self.stream(_once(tasks))
+
+    def stream(self, feed: Feed) -> Finished:
+        """Submit what ``feed`` gives, now and after each finished run; yield runs as they finish.
+
+        Ctrl-C (or closing the generator) stops the running ones (their logs close).
+        """
+        futures: dict[Future[RunOutput], RunTask] = {}
+
+        def submit() -> None:
+            for task in feed():
+                futures[self._pool.submit(execute, task)] = task
+
         try:
-            todo = set(futures)
-            while todo:
-                finished, todo = wait(todo, timeout=0.5, return_when=FIRST_COMPLETED)
+            submit()
+            while futures:
+                finished, _ = wait(futures, timeout=0.5, return_when=FIRST_COMPLETED)
                 for fut in finished:
+                    task = futures.pop(fut)
                     exc = fut.exception()
-                    yield futures[fut], (exc if exc is not None else fut.result())
+                    yield task, (exc if exc is not None else fut.result())
+                if finished:
+                    submit()
         except BaseException:
             for fut in futures:
                 fut.cancel()
@@ -170,21 +211,34 @@ class DaskEngine:
             where = address or "a local cluster"
             raise BlendctlError(f"--backend dask: cannot connect to {where} ({exc})") from None
 
-    def run(self, tasks: Sequence[RunTask]) -> Iterator[tuple[RunTask, RunOutput | BaseException]]:
+    def run(self, tasks: Sequence[RunTask]) -> Finished:
         """Submit all tasks (one per worker thread at a time); yield them as they finish."""
+        return self.stream(_once(tasks))
+
+    def stream(self, feed: Feed) -> Finished:
+        """Submit what ``feed`` gives, now and after each finished run; yield runs as they finish."""
         from distributed import as_completed
 
-        futures = {
-            self._client.submit(execute, t, pure=False, key=f"blendctl-{t.variant}-{t.stem}"): t
-            for t in tasks
-        }
+        futures: dict[Any, RunTask] = {}
+        running = as_completed()
+
+        def submit() -> None:
+            for task in feed():
+                fut = self._client.submit(
+                    execute, task, pure=False, key=f"blendctl-{task.variant}-{task.stem}"
+                )
+                futures[fut] = task
+                running.add(fut)
+
         try:
-            for fut in as_completed(futures):
-                task = futures[fut]
+            submit()
+            for fut in running:
+                task = futures.pop(fut)
                 if fut.status == "error":
                     yield task, fut.exception()
                 else:
                     yield task, fut.result()
+                submit()
         except BaseException:
             self._client.cancel(list(futures))
             raise

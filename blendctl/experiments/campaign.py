@@ -42,6 +42,12 @@ METHODS = ("learned", "baseline", "oracle")
 DEFAULT_METHODS = ("learned", "baseline")
 """The paper's comparison: tactile-memory blending against position thresholds."""
 
+EVALUATION_SEEDS = range(1, 11)
+"""The evaluation seeds: 10 trials per variant, position and method (Sec. III), the campaign's default."""
+
+TUNING_SEEDS = range(101, 106)
+"""The baseline's tuning seeds (``scripts/tune_baseline.py``): never evaluated, never recorded."""
+
 BACKENDS = ("local", "dask")
 """Where runs execute: a process pool on this machine, or a Dask distributed cluster."""
 
@@ -67,8 +73,8 @@ class CampaignSpec:
     variants: tuple[str, ...] = PAPER_VARIANTS
     positions: tuple[str, ...] = ("A", "B")
     methods: tuple[str, ...] = DEFAULT_METHODS
-    trials: int = 10
-    seed_start: int = 1
+    trials: int = len(EVALUATION_SEEDS)
+    seed_start: int = EVALUATION_SEEDS.start
     overrides: tuple[str, ...] = ()
     models_dir: str | None = None
 

@@ -1,40 +1,166 @@
 """Recording training data (paper Sec. III.A): successful delayed-oracle runs at training positions.
 
-Attempt i of a variant runs at training position ``i mod n`` with seed ``seed_start + i`` (seeds
->= 1000 by default: disjoint from the evaluation seeds 1-10 and the baseline's tuning seeds
-101-105). The switch is the delayed oracle: every BO keeps running for a random 0.1-0.6 s hold
-after its true end, and the log records the true end (``true_end`` events) beside the switching
-events. Only successes count towards the target.
+Attempt i of a variant runs at training position ``i mod n`` with seed ``start + i``. ``start``
+is the variant's own seed block (:func:`seed_block`), so two variants never meet the same world,
+and no recording seed is an evaluation (1-10) or tuning (101-105) seed (:func:`check_seed_start`).
+The switch is the delayed oracle: every BO keeps running for a random 0.1-0.6 s hold after its
+true end, and the log records the true end (``true_end`` events) beside the switching events.
 
-Crash safety: a run is written under ``OUT/VARIANT/.partial/`` and moved to ``OUT/VARIANT/`` by
-``os.replace`` only once it succeeded; a failed attempt is noted in ``OUT/VARIANT/failed.jsonl``
-(its log moved to ``failed/``). An interrupted ``record`` run again skips what is there (the
-finished files and the noted failures), removes half-written partials and goes on. A variant's
-folder is locked while it records (``.lock``, an OS file lock released when the process ends),
-so a second ``record`` on the same folder stops with a clear error instead of racing.
+What a variant keeps is the first N successful attempts in attempt order: it depends on the
+seeds alone, not on how many workers ran them or in which order they finished. The attempts of
+all variants run on the campaign's worker pool (:mod:`blendctl.experiments.backends`); at most as
+many run as could still be needed (:func:`next_attempts`), and a variant is done once no
+undecided attempt comes before its N-th success (:func:`recorded`). After
+``MAX_ATTEMPTS_FACTOR * N`` attempts with fewer successes it gives up.
+
+Workers hand each log back as bytes; only this process writes the folders, every file by
+``os.replace``:
+
+    OUT/VARIANT/POS-sSEED.mcap           a success
+    OUT/VARIANT/failed/POS-sSEED.mcap    a failure's log; then its note in OUT/VARIANT/failed.jsonl
+    OUT/VARIANT/.partial/                scratch of those writes, emptied at every start
+    OUT/VARIANT/.lock                    an OS file lock, held while a record writes the folder
+
+So an interrupted ``record`` (Ctrl-C, a killed process) run again keeps the finished runs, skips
+the noted failures, redoes the rest and counts nothing twice; a second ``record`` on the same
+folder stops with a clear error instead of racing.
 """
 
 from __future__ import annotations
 
+import contextlib
+import itertools
 import json
-import os
-from collections.abc import Callable
+import zlib
+from collections.abc import Callable, Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from blendctl import recipe as rc
 from blendctl.errors import BlendctlError
-from blendctl.executor import run_trial
-from blendctl.experiments.locks import folder_lock
+from blendctl.experiments.campaign import EVALUATION_SEEDS, TUNING_SEEDS, RunOutput, RunTask
+from blendctl.experiments.locks import folder_lock, write_atomic
 
 METHOD = "delayed_oracle"
-SEED_START = 1000
-"""First recording seed: disjoint from evaluation (1-10) and baseline tuning (101-105) seeds."""
 MAX_ATTEMPTS_FACTOR = 3
 """Give up on a variant after this many attempts per requested success."""
+MAX_RUNS = 40
+"""Most successes one record asks for per variant (the trainer uses at most 40 runs per model)."""
+SEED_BLOCK_SIZE = 1000
+"""Seeds per variant block; more than a record can use (``MAX_ATTEMPTS_FACTOR * MAX_RUNS``)."""
+SEED_BLOCKS: dict[str, int] = {
+    "usb": 1000,
+    "peg-lt": 2000,
+    "peg-ht": 3000,
+    "screw-small": 4000,
+    "screw-big": 5000,
+    "touch": 6000,
+}
+"""First recording seed of each shipped process: one block of ``SEED_BLOCK_SIZE`` seeds each."""
+DERIVED_BLOCKS_START = 10_000
+"""First seed of the blocks of other recipes (:func:`seed_block`), above every shipped block."""
+FAILED_DIR = "failed"
+FAILED_LOG = "failed.jsonl"
+PARTIAL_DIR = ".partial"
 
-RecordProgress = Callable[[str, int, int, str], None]
-"""Called after each attempt with (variant, successes, attempts, what happened)."""
+
+def seed_block(name: str) -> int:
+    """First recording seed of the process ``name``: its own block of ``SEED_BLOCK_SIZE`` seeds.
+
+    A shipped process has its block in :data:`SEED_BLOCKS`; another recipe's block is derived
+    from its name, the same on every machine and run (``crc32``; two such names share a block
+    with a chance of 1 in 1000).
+    """
+    if name in SEED_BLOCKS:
+        return SEED_BLOCKS[name]
+    return DERIVED_BLOCKS_START + SEED_BLOCK_SIZE * (zlib.crc32(name.encode("utf-8")) % 1000)
+
+
+def check_seed_start(start: int, runs: int) -> None:
+    """Refuse a first seed whose attempts could reach an evaluation or tuning seed.
+
+    Raises:
+        BlendctlError: A negative start, or one whose ``MAX_ATTEMPTS_FACTOR * runs`` seeds meet
+            :data:`EVALUATION_SEEDS` or :data:`TUNING_SEEDS`.
+    """
+    if start < 0:
+        raise BlendctlError(f"--seed-start must be >= 0, got {start}")
+    seeds = range(start, start + MAX_ATTEMPTS_FACTOR * runs)
+    for reserved, what in ((EVALUATION_SEEDS, "evaluation"), (TUNING_SEEDS, "baseline tuning")):
+        if seeds.start < reserved.stop and reserved.start < seeds.stop:
+            raise BlendctlError(
+                f"--seed-start {start}: --runs {runs} may use seeds {seeds.start}-{seeds.stop - 1} "
+                f"(up to {MAX_ATTEMPTS_FACTOR} attempts per run), which meet the {what} seeds "
+                f"{reserved.start}-{reserved.stop - 1}; training data must never come from those worlds. "
+                f"Give a start of {TUNING_SEEDS.stop} or more, or none (each variant's own block)"
+            )
+
+
+def next_attempts(outcomes: Mapping[int, bool], running: Collection[int], runs: int, limit: int) -> list[int]:
+    """Attempts to start now: the undecided ones, not yet running, that could still be needed.
+
+    Walking the attempts in order, each success and each undecided attempt could be one of the
+    first ``runs`` successes; once they add up to ``runs``, no later attempt can be. So at most
+    what is still needed runs at once, and no attempt runs that the first ``runs`` successes in
+    attempt order would not reach.
+
+    Args:
+        outcomes: Success (``True``) or failure of each decided attempt, by attempt index.
+        running: Attempts started and not yet decided.
+        runs: Successes wanted.
+        limit: Attempts allowed (indices ``0 .. limit - 1``).
+    """
+    wanted: list[int] = []
+    could = 0
+    for i in range(limit):
+        if could >= runs:
+            break
+        outcome = outcomes.get(i)
+        if outcome is False:
+            continue
+        could += 1
+        if outcome is None and i not in running:
+            wanted.append(i)
+    return wanted
+
+
+def recorded(outcomes: Mapping[int, bool], runs: int, limit: int) -> list[int] | None:
+    """The first ``runs`` successful attempts in attempt order, once they are settled.
+
+    Returns:
+        ``None`` while an undecided attempt comes before the ``runs``-th success (go on); else
+        the successes' indices, fewer than ``runs`` when all ``limit`` attempts are decided (give up).
+    """
+    chosen: list[int] = []
+    for i in range(limit):
+        outcome = outcomes.get(i)
+        if outcome is None:
+            return None
+        if outcome:
+            chosen.append(i)
+            if len(chosen) == runs:
+                break
+    return chosen
+
+
+@dataclass(frozen=True)
+class RecordState:
+    """Where one variant's recording stands (for a progress display)."""
+
+    variant: str
+    target: int
+    """Successes wanted."""
+    successes: int
+    attempts: int
+    """Attempts decided (successes and failures), earlier invocations' included."""
+    failed: int
+    kept: int
+    """Attempts an earlier invocation decided (found in the folder)."""
+
+
+RecordProgress = Callable[[RecordState, str], None]
+"""Called at the start and after each attempt with the variant's state and a line about it."""
 
 
 @dataclass(frozen=True)
@@ -44,88 +170,212 @@ class RecordSummary:
     variant: str
     successes: int
     attempts: int
+    """Attempts up to the last recorded success (successes + failed), or all allowed on giving up."""
     failed: int
+    kept: int
+    """Of these attempts, how many an earlier invocation decided."""
+    seed_start: int
     folder: Path
 
 
-def _attempt(recipe: rc.Recipe, i: int, seed_start: int) -> tuple[str, int]:
-    names = list(recipe.positions.training)
-    if not names:
-        raise BlendctlError(f"{recipe.name}: the recipe has no training positions to record at")
-    return names[i % len(names)], seed_start + i
+class _Variant:
+    """One variant's recording: its attempts, their outcomes (from the folder and from the pool)."""
+
+    def __init__(self, recipe: rc.Recipe, text: str, source: str, runs: int, start: int, out: Path) -> None:
+        self.name = recipe.name
+        self.positions = list(recipe.positions.training)
+        if not self.positions:
+            raise BlendctlError(f"{recipe.name}: the recipe has no training positions to record at")
+        self.text, self.source = text, source
+        self.runs, self.start, self.limit = runs, start, MAX_ATTEMPTS_FACTOR * runs
+        self.folder = out / recipe.name
+        self.outcomes: dict[int, bool] = {}
+        self.failures: dict[tuple[str, int], dict[str, Any]] = {}
+        """The noted failures (``failed.jsonl``) by (position, seed)."""
+        self.kept: set[int] = set()
+        self.running: set[int] = set()
+
+    def position(self, i: int) -> str:
+        return self.positions[i % len(self.positions)]
+
+    def file_name(self, i: int) -> str:
+        return f"{self.position(i)}-s{self.start + i}.mcap"
+
+    def load(self) -> None:
+        """Read what earlier invocations left: successes, noted failures; drop half-written files."""
+        partial = self.folder / PARTIAL_DIR
+        for stale in partial.iterdir():  # left by an interrupted record
+            stale.unlink()
+        self.failures = _read_failures(self.folder / FAILED_LOG)
+        for i in range(self.limit):
+            if (self.folder / self.file_name(i)).exists():
+                self.outcomes[i] = True
+            elif (self.position(i), self.start + i) in self.failures:
+                self.outcomes[i] = False
+        self.kept = set(self.outcomes)
+
+    def wanted(self) -> list[int]:
+        return next_attempts(self.outcomes, self.running, self.runs, self.limit)
+
+    def task(self, i: int) -> RunTask:
+        self.running.add(i)
+        return RunTask(self.name, self.position(i), METHOD, self.start + i, self.text, self.source, None)
+
+    def finish(self, task: RunTask, outcome: RunOutput | BaseException) -> str:
+        """Store one finished attempt in the folder; return a line about it.
+
+        Raises:
+            KeyboardInterrupt: The worker's run was stopped by Ctrl-C.
+            BlendctlError: The run raised (not a failure of the process: nothing is noted).
+        """
+        i = task.seed - self.start
+        self.running.discard(i)
+        where = f"{task.position} seed {task.seed}"
+        if isinstance(outcome, KeyboardInterrupt):
+            raise KeyboardInterrupt
+        if isinstance(outcome, BaseException):
+            what = (
+                str(outcome) if isinstance(outcome, BlendctlError) else f"{type(outcome).__name__}: {outcome}"
+            )
+            raise BlendctlError(f"{self.name} {where}: the run raised ({what}); run the same command again")
+        result = outcome.result
+        name = self.file_name(i)
+        partial = self.folder / PARTIAL_DIR
+        if result["success"]:
+            if sum(ok for j, ok in self.outcomes.items() if j < i) >= self.runs:
+                return f"{where}: success after the first {self.runs}, not kept"  # see next_attempts
+            write_atomic(self.folder / name, outcome.log_bytes, partial)
+            self.outcomes[i] = True
+            return f"{where}: success"
+        write_atomic(self.folder / FAILED_DIR / name, outcome.log_bytes, partial)  # the log first,
+        entry = {"seed": task.seed, "position": task.position, "reason": result["reason"]}
+        self.failures[(task.position, task.seed)] = {**entry, "detail": result["detail"]}
+        notes = "".join(json.dumps(e) + "\n" for e in self.failures.values())
+        write_atomic(self.folder / FAILED_LOG, notes.encode("utf-8"), partial)  # then its note
+        self.outcomes[i] = False
+        return f"{where}: {result['reason']}"
+
+    def state(self) -> RecordState:
+        successes = min(self.runs, sum(self.outcomes.values()))
+        failed = sum(not ok for ok in self.outcomes.values())
+        return RecordState(self.name, self.runs, successes, successes + failed, failed, len(self.kept))
+
+    def summary(self) -> RecordSummary:
+        chosen = recorded(self.outcomes, self.runs, self.limit) or []
+        attempts = chosen[-1] + 1 if len(chosen) == self.runs else self.limit
+        failed = sum(self.outcomes.get(j) is False for j in range(attempts))
+        kept = len(self.kept & set(range(attempts)))
+        return RecordSummary(self.name, len(chosen), attempts, failed, kept, self.start, self.folder)
 
 
-def record_variant(
-    recipe: rc.Recipe,
-    recipe_text: str,
+def _read_failures(path: Path) -> dict[tuple[str, int], dict[str, Any]]:
+    """The noted failures by (position, seed), each once; a line that is no note is passed over.
+
+    The file is always rewritten whole (``os.replace``), so it holds no cut line of its own; an
+    older record appended to it and may have left one.
+    """
+    noted: dict[tuple[str, int], dict[str, Any]] = {}
+    if not path.exists():
+        return noted
+    for line in path.read_text(encoding="utf-8").splitlines():
+        try:
+            entry = json.loads(line)
+            noted.setdefault((str(entry["position"]), int(entry["seed"])), entry)
+        except (ValueError, KeyError, TypeError):
+            continue
+    return noted
+
+
+def _plan(variants: Sequence[str], runs: int, out: Path, seed_start: int | None) -> list[_Variant]:
+    if not 1 <= runs <= MAX_RUNS:
+        raise BlendctlError(f"--runs must be 1-{MAX_RUNS}, got {runs}")
+    if not variants:
+        raise BlendctlError("name at least one variant to record")
+    if seed_start is not None:
+        check_seed_start(seed_start, runs)
+    plans: list[_Variant] = []
+    for variant in variants:
+        path = rc.resolve_process(variant)
+        recipe = rc.load_recipe(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise BlendctlError(f"{path}: cannot read the recipe ({exc.strerror or exc})") from None
+        start = seed_block(recipe.name) if seed_start is None else seed_start
+        check_seed_start(start, runs)
+        plans.append(_Variant(recipe, text, str(path), runs, start, out))
+    names = [p.name for p in plans]
+    if len(set(names)) != len(names):
+        raise BlendctlError(f"{', '.join(variants)} names a process (recipe name) twice; give each once")
+    return plans
+
+
+def record_variants(
+    variants: Sequence[str],
     runs: int,
     out: Path,
-    seed_start: int = SEED_START,
+    workers: int,
+    seed_start: int | None = None,
     progress: RecordProgress | None = None,
-) -> RecordSummary:
-    """Record ``runs`` successful delayed-oracle runs of ``recipe`` under ``out/<name>/``.
+) -> list[RecordSummary]:
+    """Record ``runs`` successful delayed-oracle runs of each variant under ``out/<name>/``.
+
+    Args:
+        variants: Process names (shipped recipes) or recipe files.
+        runs: Successes wanted per variant.
+        out: Folder of the variants' folders (created).
+        workers: Worker processes of the local pool, shared by all variants.
+        seed_start: First seed of every variant (``None``: each its own :func:`seed_block`).
+        progress: Called at the start and after each attempt.
 
     Raises:
-        BlendctlError: No training positions, too many failed attempts, or another record is
-            writing the same folder.
+        BlendctlError: A bad variant, seed start or run count, no training positions, another
+            record writing a folder, a run that raised, or a variant that gave up (too many failures).
+        KeyboardInterrupt: Ctrl-C; finished runs are kept, running ones are stopped.
     """
-    folder = out / recipe.name
-    (folder / ".partial").mkdir(parents=True, exist_ok=True)
-    with folder_lock(folder, "blendctl record"):
-        return _record(recipe, recipe_text, runs, folder, seed_start, progress)
+    from blendctl.experiments.backends import open_backend
 
+    if workers < 1:
+        raise BlendctlError(f"--workers must be at least 1, got {workers}")
+    plans = _plan(variants, runs, out, seed_start)
+    for p in plans:
+        try:
+            (p.folder / PARTIAL_DIR).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BlendctlError(f"--out {out}: cannot create {p.folder} ({exc.strerror})") from None
+    by_name = {p.name: p for p in plans}
+    with contextlib.ExitStack() as locks:
+        for p in plans:
+            locks.enter_context(folder_lock(p.folder, "blendctl record"))
+        for p in plans:
+            p.load()
+            if progress is not None:
+                progress(p.state(), f"seeds from {p.start}, {len(p.kept)} attempts kept")
 
-def _record(
-    recipe: rc.Recipe,
-    recipe_text: str,
-    runs: int,
-    folder: Path,
-    seed_start: int,
-    progress: RecordProgress | None,
-) -> RecordSummary:
-    partial = folder / ".partial"
-    failed_dir = folder / "failed"
-    for stale in partial.glob("*.mcap"):  # half-written by an interrupted record
-        stale.unlink()
-    failed_log = folder / "failed.jsonl"
-    failed: set[int] = set()
-    if failed_log.exists():
-        for line in failed_log.read_text(encoding="utf-8").splitlines():
-            try:
-                failed.add(int(json.loads(line)["seed"]))
-            except (ValueError, KeyError, TypeError):
-                continue  # a line cut by a crash
-    done = 0
-    i = 0
-    limit = MAX_ATTEMPTS_FACTOR * runs
-    while done < runs:
-        if i >= limit:
-            raise BlendctlError(
-                f"{recipe.name}: only {done} successful runs in {i} attempts (seeds {seed_start}-"
-                f"{seed_start + i - 1}); see {failed_log}"
+        def feed() -> list[RunTask]:
+            free = workers - sum(len(p.running) for p in plans)
+            wanted = [[(p, i) for i in p.wanted()] for p in plans]
+            picks = [x for row in itertools.zip_longest(*wanted) for x in row if x is not None]
+            return [p.task(i) for p, i in picks[: max(free, 0)]]
+
+        if any(p.wanted() for p in plans):
+            with (
+                open_backend("local", workers, None) as engine,
+                contextlib.closing(engine.stream(feed)) as finished,
+            ):
+                for task, outcome in finished:
+                    p = by_name[task.variant]
+                    line = p.finish(task, outcome)
+                    if progress is not None:
+                        progress(p.state(), line)
+        summaries = [p.summary() for p in plans]
+    short = [s for s in summaries if s.successes < runs]
+    if short:
+        raise BlendctlError(
+            "\n".join(
+                f"{s.variant}: only {s.successes} successful runs in {s.attempts} attempts (seeds "
+                f"{s.seed_start}-{s.seed_start + s.attempts - 1}); see {s.folder / FAILED_LOG}"
+                for s in short
             )
-        position, seed = _attempt(recipe, i, seed_start)
-        name = f"{position}-s{seed}.mcap"
-        final = folder / name
-        i += 1
-        if final.exists():
-            done += 1
-            continue
-        if seed in failed:
-            continue
-        result = run_trial(recipe, recipe_text, position, METHOD, seed, partial / name)
-        if result.success:
-            os.replace(partial / name, final)
-            done += 1
-            what = f"{position} seed {seed}: success"
-        else:
-            failed_dir.mkdir(exist_ok=True)
-            os.replace(partial / name, failed_dir / name)
-            with failed_log.open("a", encoding="utf-8") as f:
-                entry = {"seed": seed, "position": position, "reason": result.reason, "detail": result.detail}
-                f.write(json.dumps(entry) + "\n")
-            failed.add(seed)
-            what = f"{position} seed {seed}: {result.reason}"
-        if progress is not None:
-            progress(recipe.name, done, i, what)
-    return RecordSummary(recipe.name, done, i, len(failed), folder)
+        )
+    return summaries

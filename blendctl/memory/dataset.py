@@ -11,13 +11,32 @@ Windows reach back before the segment start (into the previous BO), as the onlin
 keeps a continuous PQM history; before the first sample of a run the history is the first
 sample repeated.
 
+Which windows teach the event (decided here, counted per kind in every sidecar):
+
+* Only windows the online detector sees: those ending once the BO is current (its blend in
+  over, ``Segment.current``). Windows ending during the blend in are left out; they were
+  most of the positives of a search done on arrival, and the detector never judges them.
+* A segment done on arrival (labelled ``on_arrival``: the tool slid into the mouth or hole
+  while contact was made) has no event inside it. What it teaches is the state the loop then
+  meets: the tool already in the mouth, below the surface by the drop, held by the walls; its
+  windows from ``current`` on are positives, counted apart (``positive_on_arrival``), so that
+  the detector ends such a BO at once instead of searching on until the timeout.
+* Hard negatives, oversampled (``Sampling.n_hard``): windows before the label in which the tool
+  is pressed and still (tip speed below :data:`STILL_SPEED_M_S` over the window's last
+  :data:`STILL_SPAN_S`, |f_ext| above :data:`PRESSED_N`) -- pressed on the flat beside the
+  mouth, bridging it, stuck -- and windows within ``near_s`` before the label -- on the
+  chamfer edge, about to drop. These are the windows a detector that learned a place, not an
+  event, fires on.
+
 Sampling: the budget is a few thousand window passes per model (SPEC: ~24 ms each), so
 windows are drawn per segment on a stride grid with random jitter -- ``n_far`` over the whole
-segment, and ``n_near`` more within ``near_s`` of the label, where the decision is made.
+segment, ``n_near`` more within ``near_s`` of the label, where the decision is made, and
+``n_hard`` from the hard negatives.
 
 Runs: successful runs at training positions only (never A or B, never an evaluation seed
-1-10), at most :data:`MAX_RUNS_PER_MODEL` per model (paper: "below 40"), split into training
-and validation *by run*, deterministically for a seed.
+1-10), at most :data:`MAX_RUNS_PER_MODEL` per model (paper: "below 40"), spread over
+processes and positions; the validation leaves one training position out at a time
+(:mod:`blendctl.memory.train`), so it always splits by run.
 """
 
 from __future__ import annotations
@@ -31,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from blendctl.errors import BlendctlError, LogError, RecipeError
-from blendctl.memory.label import BOLabel, labels_path
+from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
 from blendctl.memory.model import INPUT_SIZE, MODEL_NAMES, WINDOW
 from blendctl.recipe import parse_recipe
@@ -82,6 +101,7 @@ class Segment:
         moving_average: Table II k of this BO (from the log's recipe).
         current: First sample at which the online detector is consulted: the BO is current
             (its blend in is over; the learned policy starts its moving average there).
+        on_arrival: The labeller found the BO done on arrival (no event inside the segment).
     """
 
     index: int
@@ -95,6 +115,7 @@ class Segment:
     threshold: float
     moving_average: int
     current: int
+    on_arrival: bool = False
 
 
 def current_from(events: Sequence[dict[str, Any]]) -> dict[int, float]:
@@ -264,7 +285,20 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         if e.index in current_s:
             current = min(max(start, int(np.searchsorted(t_s, current_s[e.index] - half_dt))), end)
         segments.append(
-            Segment(e.index, e.kind, e.model, start, end, label, e.label_s, true_end, delta, k, current)
+            Segment(
+                e.index,
+                e.kind,
+                e.model,
+                start,
+                end,
+                label,
+                e.label_s,
+                true_end,
+                delta,
+                k,
+                current,
+                e.method == ON_ARRIVAL,
+            )
         )
     seed_text = meta.get("seed", "")
     return LabelledRun(
@@ -357,53 +391,22 @@ def select_runs(
     return sorted(chosen, key=lambda r: r.name)
 
 
-def split_runs(
-    runs: Sequence[LabelledRun], seed: int, val_fraction: float = 0.2
-) -> tuple[list[LabelledRun], list[LabelledRun]]:
-    """Split runs (never windows) into training and validation, deterministically for ``seed``.
-
-    At least one run goes to each side.
-
-    Raises:
-        TrainingDataError: fewer than two runs.
-    """
-    if len(runs) < 2:
-        raise TrainingDataError(
-            f"{len(runs)} labelled run(s): training needs at least 2 (one is held out for validation)"
-        )
-    ordered = sorted(runs, key=lambda r: r.name)
-    perm = np.random.default_rng(seed).permutation(len(ordered))
-    n_val = min(len(ordered) - 1, max(1, round(val_fraction * len(ordered))))
-    val_idx = set(perm[:n_val].tolist())
-    train = [r for i, r in enumerate(ordered) if i not in val_idx]
-    val = [r for i, r in enumerate(ordered) if i in val_idx]
-    return train, val
-
-
-def input_stats(runs: Sequence[LabelledRun], model: str) -> tuple[np.ndarray, np.ndarray]:
-    """Per-PQM mean and std (32,) over the samples the model's windows cover in ``runs``
-    (each segment plus the window before its start).
-
-    Raises:
-        TrainingDataError: ``runs`` hold no segment of ``model``.
-    """
-    total = np.zeros(INPUT_SIZE)
-    total_sq = np.zeros(INPUT_SIZE)
-    n = 0
-    for r in runs:
-        for s in r.segments_for(model):
-            x = r.pqm[max(0, s.start - WINDOW + 1) : s.end + 1].astype(np.float64)
-            total += x.sum(axis=0)
-            total_sq += (x * x).sum(axis=0)
-            n += len(x)
-    if n == 0:
-        raise TrainingDataError(f"model {model}: the training runs hold no segment of it")
-    mean = total / n
-    std = np.sqrt(np.maximum(total_sq / n - mean * mean, 0.0))
-    return mean.astype(np.float32), std.astype(np.float32)
-
-
 # --- windows ---------------------------------------------------------------------------------
+
+
+STILL_SPEED_M_S = 0.002
+"""A tool slower than this [m/s] over :data:`STILL_SPAN_S` is still: the searches drive the
+reference at 5 mm/s, and a tool pressed on the flat stick-slips behind it at 0.5-2 mm/s (the
+early fires of the first leave-one-position-out replay were all such windows)."""
+
+STILL_SPAN_S = 0.1
+"""Span at the end of a window over which the tip speed is averaged for stillness [s]."""
+
+PRESSED_N = 0.5
+"""|f_ext| above this [N] is pressing (five times the force sensing's noise)."""
+
+WINDOW_KINDS = ("positive", "positive_on_arrival", "negative", "hard_negative_still", "hard_negative_edge")
+"""What each drawn window is, as counted in the sidecars."""
 
 
 @dataclass(frozen=True)
@@ -411,9 +414,11 @@ class Sampling:
     """How many windows each segment gives per draw."""
 
     n_far: int = 8
-    """Windows on a jittered stride grid over the whole segment [-]."""
+    """Windows on a jittered stride grid over the whole segment (once current) [-]."""
     n_near: int = 8
     """Windows on a jittered grid within ``near_s`` of the label [-]."""
+    n_hard: int = 8
+    """Windows drawn from the segment's hard negatives (see the module docstring) [-]."""
     near_s: float = 0.25
     """Half-width of the dense band around the labelled end [s]."""
 
@@ -426,28 +431,68 @@ def _grid(lo: int, hi: int, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(np.floor(edges).astype(np.int64), lo, hi)
 
 
-def window_ends(seg: Segment, rng: np.random.Generator, sampling: Sampling, dt_s: float) -> np.ndarray:
-    """Sample indices at which the drawn windows of ``seg`` end (sorted)."""
+def hard_negatives(
+    run: LabelledRun, seg: Segment, near_s: float, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Hard-negative window ends of ``seg`` (before its label, once current):
+    ``(still, edge)`` -- pressed and still, and within ``near_s`` before the label."""
+    lo, hi = seg.current, min(seg.label, seg.end + 1) - 1
+    if hi < lo:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    span = max(1, round(STILL_SPAN_S / dt_s))
+    speed = np.linalg.norm(run.pqm[:, 6:9].astype(np.float64), axis=1)
+    c = np.concatenate(([0.0], np.cumsum(speed)))
+    ends = np.arange(lo, hi + 1)
+    first = np.maximum(ends - span + 1, 0)
+    mean_speed = (c[ends + 1] - c[first]) / (ends + 1 - first)
+    pressed = np.linalg.norm(run.pqm[ends, 12:15].astype(np.float64), axis=1) > PRESSED_N
+    edge = ends >= seg.label - round(near_s / dt_s)
+    still = (mean_speed < STILL_SPEED_M_S) & pressed & ~edge
+    return ends[still], ends[edge]
+
+
+def window_ends(
+    run: LabelledRun, seg: Segment, rng: np.random.Generator, sampling: Sampling, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sample indices at which the drawn windows of ``seg`` end (sorted), and each one's
+    kind (an index into :data:`WINDOW_KINDS`). Only windows ending once the BO is current."""
     near = round(sampling.near_s / dt_s)
-    far = _grid(seg.start, seg.end, sampling.n_far, rng)
-    close = _grid(max(seg.start, seg.label - near), min(seg.end, seg.label + near), sampling.n_near, rng)
-    return np.sort(np.concatenate((far, close)))
+    lo = seg.current
+    far = _grid(lo, seg.end, sampling.n_far, rng)
+    decision = max(seg.label, lo)  # a BO done on arrival is decided as soon as it is current
+    close = _grid(max(lo, decision - near), min(seg.end, decision + near), sampling.n_near, rng)
+    still, edge = hard_negatives(run, seg, sampling.near_s, dt_s)
+    pool = np.concatenate((still, edge))
+    hard = rng.choice(pool, size=sampling.n_hard) if len(pool) and sampling.n_hard > 0 else pool[:0]
+    ends = np.sort(np.concatenate((far, close, hard)))
+    kinds = np.where(ends >= seg.label, 1 if seg.on_arrival else 0, 2)
+    kinds = np.where(np.isin(ends, still) & (ends < seg.label), 3, kinds)
+    kinds = np.where(np.isin(ends, edge) & (ends < seg.label), 4, kinds)
+    return ends, kinds
 
 
 def draw_windows(
-    runs: Sequence[LabelledRun], model: str, rng: np.random.Generator, sampling: Sampling
+    runs: Sequence[LabelledRun],
+    model: str,
+    rng: np.random.Generator,
+    sampling: Sampling,
+    counts: dict[str, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Windows (B, WINDOW, 32) float32 and labels (B,) float32 of ``model``'s segments.
 
-    A window is 1 when it ends at or after its segment's labelled end, else 0.
+    A window is 1 when it ends at or after its segment's labelled end, else 0. ``counts``,
+    if given, is increased by the drawn windows per :data:`WINDOW_KINDS` entry.
     """
     xs, ys = [], []
     for r in runs:
         dt = float(np.median(np.diff(r.t_s))) if len(r.t_s) > 1 else 1e-3
         for s in r.segments_for(model):
-            ends = window_ends(s, rng, sampling, dt)
+            ends, kinds = window_ends(r, s, rng, sampling, dt)
             xs.append(r.windows(ends))
             ys.append((ends >= s.label).astype(np.float32))
+            if counts is not None:
+                for i, name in enumerate(WINDOW_KINDS):
+                    counts[name] = counts.get(name, 0) + int(np.sum(kinds == i))
     if not xs:
         return np.zeros((0, WINDOW, INPUT_SIZE), np.float32), np.zeros(0, np.float32)
     return np.concatenate(xs), np.concatenate(ys)

@@ -120,6 +120,9 @@ MIN_SIZE_S = 0.05
 ARRIVAL_KINDS = frozenset({"find_socket", "find_hole"})
 """Search BOs whose goal can be met on arrival (the tip slid into the mouth while landing)."""
 
+ON_ARRIVAL = "on_arrival"
+"""Label method of a BO whose goal was met when it became active (no event in its segment)."""
+
 ARRIVAL_DROP_M = 1e-4
 """A search BO starting with its tip this far below the touch-down height has met its goal [m]."""
 
@@ -400,7 +403,7 @@ def _label_segment(
     if seg.kind in ARRIVAL_KINDS and previous is not None and previous.kind == "establish_contact":
         touch_down = _height(run, previous.label_s, dt_s)
         if _height(run, seg.start_s, dt_s) < touch_down - ARRIVAL_DROP_M:
-            return seg.start_s, seg.start_s, "on_arrival"
+            return seg.start_s, seg.start_s, ON_ARRIVAL
     t = run.t_s
     min_size = max(2, round(MIN_SIZE_S / dt_s))
     i_end = int(np.searchsorted(t, seg.end_s - 0.5 * dt_s))

@@ -1,6 +1,7 @@
 """The BiLSTM termination detector of Sec. II.C.2, and its files.
 
-    z_t = (s_t - mean) / std                       standardised PQMs, statistics stored with the model
+    u_t = T(s_{t-T+1..t})_t                        the input transform (blendctl.memory.features)
+    z_t = (u_t - mean) / std                       standardised, statistics stored with the model
     h_t = [LSTM_f(z_t, h_t-1); LSTM_b(z_t, h_t+1)]  (10)-(12), two bidirectional layers of 64 units
     y_hat = sigmoid(W h_T + b)                      (13) on the window's last step T
 
@@ -10,7 +11,7 @@ One model per Table II name (``establish_contact``, ``find_hole``, ...); a model
   so loading never unpickles and never executes code), with ``format_version`` and ``model``
   in its string metadata so that a weights file cannot silently pair with another sidecar;
 * ``NAME.json``: the sidecar, human-readable: format version, model name, the BO kinds it
-  serves, input size, window, input statistics, training data summary, validation and detector
+  serves, input size, window, input transform and feature names, input statistics, training data summary, validation and detector
   metrics, training time, code version.
 
 :func:`load_model` checks both files against each other and against this code and raises
@@ -34,11 +35,13 @@ from torch import nn
 
 from blendctl import code_version
 from blendctl.errors import ModelError
+from blendctl.memory import features
 from blendctl.recipe import MODEL_FOR_KIND
 from blendctl.runlog import json_safe
 
-FORMAT_VERSION = 1
-"""Version of the model file pair; :func:`load_model` refuses any other."""
+FORMAT_VERSION = 2
+"""Version of the model file pair; :func:`load_model` refuses any other (1: raw PQMs, no
+input transform; 2: the input transform named in the sidecar)."""
 
 INPUT_SIZE = 32
 """PQMs per step, (7) [-]."""
@@ -67,23 +70,35 @@ def kinds_for_model(name: str) -> list[str]:
 class BiLSTMDetector(nn.Module):
     """Termination probability of one BO from the last :data:`WINDOW` PQM vectors.
 
-    The input statistics are buffers (saved and loaded with the weights); until
-    :meth:`set_input_stats` is called they are mean 0 and std 1.
+    The input transform (:mod:`blendctl.memory.features`) runs first, inside the model, so
+    training and the loop apply it alike. The input statistics are those of the transformed
+    features, as buffers (saved and loaded with the weights); until :meth:`set_input_stats` is
+    called they are mean 0 and std 1.
 
     Args:
         input_size: PQMs per step.
         hidden_size: Units per direction of each LSTM layer.
         num_layers: Stacked bidirectional layers.
+        transform: Input transform name (:data:`blendctl.memory.features.TRANSFORMS`).
     """
 
     input_mean: torch.Tensor
     input_std: torch.Tensor
 
     def __init__(
-        self, input_size: int = INPUT_SIZE, hidden_size: int = HIDDEN_SIZE, num_layers: int = NUM_LAYERS
+        self,
+        input_size: int = INPUT_SIZE,
+        hidden_size: int = HIDDEN_SIZE,
+        num_layers: int = NUM_LAYERS,
+        transform: str = features.DEFAULT_TRANSFORM,
     ) -> None:
         super().__init__()
+        if transform not in features.TRANSFORMS:
+            raise ValueError(
+                f"unknown input transform {transform!r}; known: {', '.join(features.TRANSFORMS)}"
+            )
         self.input_size = input_size
+        self.transform = transform
         self.register_buffer("input_mean", torch.zeros(input_size))
         self.register_buffer("input_std", torch.ones(input_size))
         self.lstm = nn.LSTM(
@@ -98,9 +113,17 @@ class BiLSTMDetector(nn.Module):
         self.input_mean.copy_(mean)
         self.input_std.copy_(torch.clamp(std, min=MIN_STD))
 
+    def input_features(self, windows: torch.Tensor) -> torch.Tensor:
+        """Transformed features (B, T, input_size) of raw PQM windows, before standardising."""
+        return features.apply(windows, self.transform)
+
     def logits(self, windows: torch.Tensor) -> torch.Tensor:
         """Pre-sigmoid output ``W h_T + b`` (B,) of raw PQM windows (B, T, input_size)."""
-        z = (windows - self.input_mean) / self.input_std
+        return self.logits_of_features(self.input_features(windows))
+
+    def logits_of_features(self, feats: torch.Tensor) -> torch.Tensor:
+        """Pre-sigmoid output (B,) of already transformed features (B, T, input_size)."""
+        z = (feats - self.input_mean) / self.input_std
         h, _ = self.lstm(z)  # (B, T, 2d), (12)
         return self.readout(h[:, -1]).squeeze(-1)
 
@@ -158,6 +181,8 @@ def save_model(path: str | Path, model: BiLSTMDetector, sidecar: Mapping[str, An
         "kinds": kinds_for_model(str(name)),
         "input_size": model.input_size,
         "window": WINDOW,
+        "input_transform": model.transform,
+        "feature_names": list(features.feature_names(model.transform)),
         "hidden_size": model.lstm.hidden_size,
         "num_layers": model.lstm.num_layers,
         "n_parameters": n_parameters(model),
@@ -224,6 +249,11 @@ def _check_sidecar(path: Path, side: Mapping[str, Any], kind: str | None) -> str
     _expect(path, side, "window", WINDOW)
     _expect(path, side, "hidden_size", HIDDEN_SIZE)
     _expect(path, side, "num_layers", NUM_LAYERS)
+    transform = side.get("input_transform")
+    if transform not in features.TRANSFORMS:
+        raise ModelError(
+            f"{path}: input_transform is {transform!r}, this code knows {', '.join(features.TRANSFORMS)}"
+        )
     std = _stats(path, side, "input_std")
     _stats(path, side, "input_mean")
     if min(std) <= 0:
@@ -268,7 +298,7 @@ def load_model(path: str | Path, kind: str | None = None) -> tuple[BiLSTMDetecto
             f"{weights_path}: weights are of model {meta.get('model')!r} format "
             f"{meta.get('format_version')!r}, the sidecar says {name!r} format {FORMAT_VERSION}"
         )
-    model = BiLSTMDetector()
+    model = BiLSTMDetector(transform=str(side["input_transform"]))
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     extra = sorted(set(tensors) - set(expected))

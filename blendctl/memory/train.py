@@ -1,50 +1,57 @@
-"""Training the Table II detectors (Sec. III.A) from labelled logs, and measuring them.
+"""Training the Table II detectors (Sec. III.A) from labelled logs, and measuring them where
+they will be used: at positions they were not trained at.
 
-One :func:`train_model` call trains one model: binary cross-entropy, Adam with learning rate
-1e-3, at most 100 epochs, early stopping on the held-out runs' loss (the best epoch's weights
-are kept). Each epoch draws fresh windows from the training runs (jittered stride grids, see
-:mod:`blendctl.memory.dataset`); the validation windows are drawn once.
+Leave one position out. A model's runs (at most ``max_runs``, spread over processes and
+training positions) stand at P training positions. For each position p a *fold* trains on the
+runs at the other P - 1 positions and replays the detector online on the runs at p, as the
+loop runs it (:func:`detector_metrics`: the recipe's detector rate, Table II's k and delta,
+from the moment the BO is current, so no blend-in window): early fires (before the true end),
+misses (no fire within the segment) and fire minus true end. Beside the folds, the *final*
+model trains on all runs with the same sampling and seed. Every job runs the same number of
+epochs, and the epoch is then chosen by the folds' online result -- fewest early fires, then
+fewest misses, then the smallest median delay, at least :data:`MIN_EPOCHS` -- never by the
+windows' loss; the final model is its checkpoint at that epoch. The sidecar carries the
+per-fold table at the chosen epoch (``lopo``), every job's curves, and the folds' window loss
+(a loss near ln 2 = 0.693 is chance, not a model: flagged ``near_chance``).
 
-Time budget. Training all six models must fit 15 minutes on this 2-core machine, so each
-model gets ``budget_s`` (default :data:`DEFAULT_BUDGET_S`). The budget is converted to
-*window passes* with the measured cost of one (:data:`SECONDS_PER_WINDOW_PASS`, forward and
-backward of one window, batch 64, 2 threads; a forward-only pass for validation and replay costs
-:data:`FORWARD_FRACTION` of it). The replay for the detector metrics is reserved first; the
-rest gives the number of epochs. Counting passes rather than seconds keeps training
-deterministic for a seed on a loaded machine; a wall-clock guard (``budget_s`` itself) stops
-training early only if the machine is much slower than measured, and the sidecar says so.
+Each epoch draws fresh windows from the training runs (:mod:`blendctl.memory.dataset`: only
+windows the online detector sees, hard negatives oversampled); binary cross-entropy, Adam with
+learning rate 1e-3, at most 100 epochs. The input transform (:mod:`blendctl.memory.features`)
+is part of the model; its input statistics are those of the transformed features over the
+job's training windows.
+
+Time budget. Training all six models must fit 15 minutes on this 2-core machine: each model
+gets ``budget_s`` of wall time on ``workers`` processes (one torch thread each; the jobs of all
+models share one pool, the largest first). The budget is converted to *window passes* with the
+measured cost of one (:data:`SECONDS_PER_WINDOW_PASS`, forward and backward, batch 16, one
+thread; a forward-only pass for validation and replay costs :data:`FORWARD_FRACTION` of it):
+the replays (every :data:`EVAL_EVERY` epochs) and validation are reserved first, and the rest
+sizes the windows per segment for :data:`TARGET_EPOCHS` epochs. Counting passes rather than seconds keeps training
+deterministic for a seed: on a loaded machine training takes longer, it does not change.
 
 Measured on this 2-core machine (torch 2.13 CPU; forward + backward + Adam step of 500 x 32
 windows, per window, median of 6 interleaved repeats):
 
     threads  batch 16   batch 64   forward only (batch 128)
-    1        9.2 ms     11.1 ms    2.8 ms
-    2        6.9 ms      7.0 ms    1.9 ms      (idle machine)
-    2        30 ms       8.2 ms    2.3 ms      (another process on a core: single batches
-                                               took 50-600 ms, the intra-op threads wait)
+    1        36 ms      36 ms      2.4 ms      denormal floats in the LSTM's backward
+    1        11.4 ms    12.1 ms    2.4 ms      torch.set_flush_denormal(True)
 
-Two threads are 1.3-1.6x faster on an idle machine but many times slower whenever anything
-else runs (the 2 cores are shared with other work here), so training uses one thread
-(:data:`TRAIN_THREADS`), as the online detector does. Batch 16 is the cheapest per window with
-one thread and gives four times the optimiser steps of batch 64 for the same budget (a model
-sees only ~10^4 windows in its budget). :data:`SECONDS_PER_WINDOW_PASS` is the 1-thread cost
-with some margin for validation and window drawing; with it the six models trained in 11 min
-17 s wall on 80 recorded runs (per model 97-134 s, loading the logs included).
-
-Detector metrics, as the online detector sees them: on the held-out runs the model is run over
-the whole BO segment at the recipe's detector rate (every ``detector_every_n_steps`` steps),
-its outputs smoothed by Table II's moving average of size k and compared with delta; the first
-step above delta is the fire. Per model: fire time minus true end (median, 95th percentile),
-early fires (before the true end), misses (no fire within the segment). The true end comes
-from the logs' ``true_end`` events (the label where a log has none); it is used for nothing else.
+The backward pass through 500 steps makes gradients so small that they are denormal floats,
+which the CPU handles about 3x slower; flushing them to zero changes nothing a float32 model
+can represent. Two processes of one thread each run side by side without slowing each other
+(36 / 33 ms with denormals, measured), while two threads in one process are many times
+slower whenever anything else runs, so each job uses one thread and two jobs run at once.
 """
 
 from __future__ import annotations
 
-import copy
 import math
+import multiprocessing
+import os
+import queue
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,21 +61,28 @@ import torch
 from torch import nn
 
 from blendctl.errors import BlendctlError
+from blendctl.memory import features
 from blendctl.memory.dataset import (
     MAX_RUNS_PER_MODEL,
+    WINDOW_KINDS,
     LabelledRun,
     Sampling,
     TrainingDataError,
     data_summary,
     draw_windows,
-    input_stats,
     load_runs,
     replay_ends,
     select_runs,
-    split_runs,
 )
 from blendctl.memory.detector import first_fire
-from blendctl.memory.model import MODEL_NAMES, BiLSTMDetector, code_version, n_parameters, save_model
+from blendctl.memory.model import (
+    MODEL_NAMES,
+    WINDOW,
+    BiLSTMDetector,
+    code_version,
+    n_parameters,
+    save_model,
+)
 
 LEARNING_RATE = 1e-3
 """Adam learning rate (Sec. III.A)."""
@@ -76,46 +90,67 @@ LEARNING_RATE = 1e-3
 MAX_EPOCHS = 100
 """Epochs at most (Sec. III.A)."""
 
+MIN_EPOCHS = 2
+"""The chosen epoch is at least this: no shipped model comes from its first epoch."""
+
 BATCH_SIZE = 16
 """Windows per optimiser step."""
 
-PATIENCE = 6
-"""Epochs without a lower validation loss before training stops."""
-
 TRAIN_THREADS = 1
-"""torch threads for training (the module docstring gives the 1 vs 2 thread measurements)."""
+"""torch threads per training process (the module docstring gives the measurements)."""
 
-SECONDS_PER_WINDOW_PASS = 0.0135
-"""Budgeted cost of one training window pass (forward + backward, batch 16, 1 thread: 9.2 ms
-measured, plus margin for drawing windows and a busy machine) [s]."""
+WORKERS = 2
+"""Training processes at once (this machine's cores)."""
+
+SECONDS_PER_WINDOW_PASS = 0.0105
+"""Budgeted cost of one training window pass [s]: forward + backward + Adam, batch 16, one
+thread, denormals flushed (11.4 ms measured alone; 9 ms per pass over a whole training of
+the six models, two processes, window drawing and replays included)."""
 
 FORWARD_FRACTION = 0.27
 """Cost of a forward-only window pass (validation, replay; batch 128: 2.8 ms) relative to
 :data:`SECONDS_PER_WINDOW_PASS`."""
 
 DEFAULT_BUDGET_S = 140.0
-"""Per-model time budget [s]: six models plus loading the logs in 15 minutes."""
+"""Per-model wall time on :data:`WORKERS` processes [s]: six models plus loading in 15 minutes."""
 
-TARGET_EPOCHS = 12
+TARGET_EPOCHS = 8
 """Epochs the per-epoch window count is sized for, within the budget."""
 
-VAL_WINDOWS_PER_SEGMENT = 32
-"""Validation windows per held-out segment (half near the label)."""
+EVAL_EVERY = 2
+"""The folds replay the detector online after every this many epochs (and after the last);
+the epoch is chosen among those."""
+
+VAL_WINDOWS_PER_SEGMENT = 16
+"""Held-out windows per segment for the folds' window loss (reported, not used to choose)."""
+
+MIN_WINDOWS_PER_SEGMENT = 8
+MAX_WINDOWS_PER_SEGMENT = 96
+"""Bounds of the per-epoch windows per training segment the budget sizes."""
+
+NEAR_CHANCE_LOSS = 0.6
+"""A folds' mean window loss above this is flagged ``near_chance`` (ln 2 = 0.693 is chance)."""
+
+FINAL = "all"
+"""Name of the job that trains on every position (the shipped model)."""
 
 Progress = Callable[["EpochStats"], None]
-"""Called after every epoch."""
+"""Called after every epoch of every job."""
 
 
 @dataclass(frozen=True)
 class EpochStats:
-    """One epoch of one model."""
+    """One epoch of one job of one model."""
 
     model: str
+    job: str
+    """Held-out position of a fold, or :data:`FINAL`."""
     epoch: int
     max_epochs: int
     train_loss: float
-    val_loss: float
-    best_val_loss: float
+    val_loss: float | None
+    early: int | None
+    misses: int | None
     elapsed_s: float
 
 
@@ -124,27 +159,61 @@ class TrainConfig:
     """Knobs of one training run; the defaults are the paper's and this machine's."""
 
     seed: int = 0
-    """Seed of the split, the window draws and the initial weights."""
+    """Seed of the window draws and the initial weights."""
     budget_s: float = DEFAULT_BUDGET_S
-    """Time budget of this model [s], replay for the metrics included."""
+    """Wall time of one model on ``workers`` processes, folds and replays included [s]."""
     max_epochs: int = MAX_EPOCHS
     """Epochs at most."""
+    min_epochs: int = MIN_EPOCHS
+    """The chosen epoch is at least this."""
     learning_rate: float = LEARNING_RATE
     """Adam learning rate."""
     batch_size: int = BATCH_SIZE
     """Windows per optimiser step."""
-    patience: int = PATIENCE
-    """Early-stopping patience [epochs]."""
     threads: int = TRAIN_THREADS
-    """torch threads while training."""
+    """torch threads per training process."""
+    workers: int = WORKERS
+    """Training processes at once (1: everything in this process)."""
     max_runs: int = MAX_RUNS_PER_MODEL
-    """Runs per model at most."""
+    """Runs per model at most (the learning curve varies it)."""
+    transform: str = features.DEFAULT_TRANSFORM
+    """Input transform of the model (:data:`blendctl.memory.features.TRANSFORMS`)."""
     sampling: Sampling | None = None
     """Windows per segment per epoch (None: sized from the budget, see :func:`plan_sampling`)."""
-    val_sampling: Sampling = field(
-        default_factory=lambda: Sampling(VAL_WINDOWS_PER_SEGMENT // 2, VAL_WINDOWS_PER_SEGMENT // 2)
-    )
-    """Validation windows per held-out segment."""
+    val_windows_per_segment: int = VAL_WINDOWS_PER_SEGMENT
+    """Held-out windows per segment for the window loss."""
+    eval_every: int = EVAL_EVERY
+    """Online replay of the folds after every this many epochs (and after the last)."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One training job of a model: a fold (``held_out`` a position) or the final model."""
+
+    model: str
+    name: str
+    train: tuple[int, ...]
+    """Indices into the model's chosen runs."""
+    val: tuple[int, ...]
+    seed: int
+    epochs: int
+    sampling: Sampling
+    config: TrainConfig
+    cost: float
+    """Planned window passes (for scheduling the largest first)."""
+
+
+@dataclass
+class JobResult:
+    """What a job hands back: its curve and per-epoch checkpoints."""
+
+    name: str
+    history: list[dict[str, Any]]
+    checkpoints: list[dict[str, np.ndarray]]
+    window_counts: dict[str, int]
+    val_window_counts: dict[str, int]
+    online: list[dict[str, Any] | None]
+    """Per epoch, the replay's metrics on the held-out runs (folds only)."""
 
 
 @dataclass
@@ -153,45 +222,67 @@ class TrainResult:
 
     model: BiLSTMDetector
     sidecar: dict[str, Any]
-    history: list[EpochStats]
+    history: list[EpochStats] = field(default_factory=list)
 
 
 # --- budget ----------------------------------------------------------------------------------
 
 
 def n_replay_windows(runs: Sequence[LabelledRun], model: str) -> int:
-    """Detector calls the metrics replay makes on ``runs``."""
+    """Detector calls the replay makes on ``runs``."""
     return sum(len(replay_ends(s, r.detector_every_n_steps)) for r in runs for s in r.segments_for(model))
 
 
+def _n_segments(runs: Sequence[LabelledRun], model: str) -> int:
+    return sum(len(r.segments_for(model)) for r in runs)
+
+
+def eval_epochs(epochs: int, min_epochs: int, every: int) -> list[int]:
+    """Epochs after which the folds replay the detector online: every ``every`` epochs from
+    the later of ``min_epochs`` and half the epochs, and the last one."""
+    first = min(epochs, max(min_epochs, epochs // 2))
+    return sorted({*range(first, epochs + 1, max(every, 1)), epochs})
+
+
+@dataclass(frozen=True)
+class ModelPlan:
+    """What one model costs per epoch, for :func:`plan_sampling`."""
+
+    segment_sets: int
+    """Training segments over all its jobs per epoch (about P times its segments)."""
+    forward_windows: float
+    """Replay and validation windows over the whole training (forward only)."""
+
+
 def plan_sampling(
-    budget_s: float,
-    n_train_segments: int,
-    n_val_windows: int,
-    n_replay: int,
-    target_epochs: int = TARGET_EPOCHS,
-) -> tuple[Sampling, int]:
-    """Windows per training segment and epochs that fit ``budget_s``.
+    budget_s: float, workers: int, plans: Sequence[ModelPlan], epochs: int = TARGET_EPOCHS
+) -> Sampling:
+    """One sampling for every model: the windows per training segment that fit ``budget_s``
+    per model on ``workers`` processes, for ``epochs`` epochs, once the replays and validation
+    are reserved (1/4 far, 1/4 near the label, 1/2 hard negatives; at least
+    :data:`MIN_WINDOWS_PER_SEGMENT`, at most :data:`MAX_WINDOWS_PER_SEGMENT`).
 
-    Returns:
-        The sampling (half far, half near the label, 4-64 windows per segment) and the epoch
-        limit the budget allows with it (at least 1).
+    One sampling for all models, not one per model: a model with long segments (the peg
+    searches replay 3-4 times the ticks of the others) pays for them with budget, not with
+    fewer training windows.
     """
-    passes = budget_s / SECONDS_PER_WINDOW_PASS - n_replay * FORWARD_FRACTION
-    per_epoch = max(passes, 0.0) / target_epochs - n_val_windows * FORWARD_FRACTION
-    per_segment = int(np.clip(per_epoch / max(n_train_segments, 1), 4, 64))
-    sampling = Sampling(n_far=per_segment - per_segment // 2, n_near=per_segment // 2)
-    return sampling, epochs_allowed(budget_s, n_train_segments * per_segment, n_val_windows, n_replay)
+    passes = len(plans) * budget_s * workers / SECONDS_PER_WINDOW_PASS
+    forward = FORWARD_FRACTION * sum(p.forward_windows for p in plans)
+    sets = epochs * sum(p.segment_sets for p in plans)
+    per_segment = int(
+        np.clip((passes - forward) / max(sets, 1), MIN_WINDOWS_PER_SEGMENT, MAX_WINDOWS_PER_SEGMENT)
+    )
+    n_far = n_near = per_segment // 4
+    return Sampling(n_far=n_far, n_near=n_near, n_hard=per_segment - n_far - n_near)
 
 
-def epochs_allowed(budget_s: float, n_train_windows: int, n_val_windows: int, n_replay: int) -> int:
-    """Epochs of ``n_train_windows`` (plus validation) that fit ``budget_s`` after the replay."""
-    passes = budget_s / SECONDS_PER_WINDOW_PASS - n_replay * FORWARD_FRACTION
-    per_epoch = n_train_windows + n_val_windows * FORWARD_FRACTION
-    return max(1, math.floor(passes / per_epoch)) if per_epoch > 0 else 1
+# --- one job ---------------------------------------------------------------------------------
 
+_RUNS: list[LabelledRun] = []
+"""The runs a pool's workers read (set before the pool forks)."""
 
-# --- training --------------------------------------------------------------------------------
+_PROGRESS: Any = None
+"""A multiprocessing queue for epoch progress from the workers (or ``None``)."""
 
 
 def _predict(model: BiLSTMDetector, x: np.ndarray, batch: int = 128) -> np.ndarray:
@@ -203,90 +294,68 @@ def _predict(model: BiLSTMDetector, x: np.ndarray, batch: int = 128) -> np.ndarr
     return np.concatenate(out) if out else np.zeros(0, np.float32)
 
 
-def _bce(model: BiLSTMDetector, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
-    """Mean binary cross-entropy and accuracy at 0.5 of ``model`` on windows ``x``, labels ``y``."""
+def _bce(model: BiLSTMDetector, x: np.ndarray, y: np.ndarray) -> float:
+    """Mean binary cross-entropy of ``model`` on windows ``x`` with labels ``y``."""
     p = np.clip(_predict(model, x).astype(np.float64), 1e-7, 1 - 1e-7)
-    loss = -np.mean(y * np.log(p) + (1 - y) * np.log(1 - p))
-    return float(loss), float(np.mean((p > 0.5) == (y > 0.5)))
+    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
 
 
-def _windows_of(runs: Sequence[LabelledRun], model: str) -> int:
-    return sum(len(r.segments_for(model)) for r in runs)
-
-
-def train_model(
-    name: str,
-    runs: Sequence[LabelledRun],
-    config: TrainConfig | None = None,
-    progress: Progress | None = None,
-) -> TrainResult:
-    """Train the Table II model ``name`` on the labelled ``runs`` and measure it.
-
-    Args:
-        name: Table II model name.
-        runs: Labelled runs (those without a ``name`` segment are ignored); at most
-            ``config.max_runs`` of them are used, split by run into training and validation.
-        config: Training knobs (defaults: the paper's, this machine's budget).
-        progress: Called after every epoch.
-
-    Returns:
-        The model (best validation epoch, eval mode) and its sidecar, ready for
-        :func:`~blendctl.memory.model.save_model`.
+def feature_stats(model: BiLSTMDetector, x: np.ndarray, batch: int = 64) -> tuple[np.ndarray, np.ndarray]:
+    """Per-feature mean and std (32,) of the transformed features of windows ``x`` (B, T, 32).
 
     Raises:
-        TrainingDataError: fewer than two runs hold a ``name`` segment.
+        TrainingDataError: ``x`` holds no window.
     """
-    cfg = config or TrainConfig()
-    if name not in MODEL_NAMES:
-        raise BlendctlError(f"unknown model {name!r}; Table II models: {', '.join(MODEL_NAMES)}")
-    chosen = select_runs(runs, name, cfg.seed, cfg.max_runs)
-    if not chosen:
-        raise TrainingDataError(f"model {name}: no labelled run has a BO it decides")
-    train_runs, val_runs = split_runs(chosen, cfg.seed)
-    start = time.perf_counter()
-    threads_before = torch.get_num_threads()
-    torch.set_num_threads(cfg.threads)
-    try:
-        return _train(name, chosen, train_runs, val_runs, cfg, progress, start)
-    finally:
-        torch.set_num_threads(threads_before)
+    if len(x) == 0:
+        raise TrainingDataError("no training window to compute the input statistics from")
+    total = np.zeros(x.shape[-1])
+    total_sq = np.zeros(x.shape[-1])
+    with torch.inference_mode():
+        for i in range(0, len(x), batch):
+            f = model.input_features(torch.from_numpy(x[i : i + batch])).double().reshape(-1, x.shape[-1])
+            total += f.sum(0).numpy()
+            total_sq += (f * f).sum(0).numpy()
+    n = len(x) * x.shape[1]
+    mean = total / n
+    std = np.sqrt(np.maximum(total_sq / n - mean * mean, 0.0))
+    return mean.astype(np.float32), std.astype(np.float32)
 
 
-def _train(
-    name: str,
-    chosen: list[LabelledRun],
-    train_runs: list[LabelledRun],
-    val_runs: list[LabelledRun],
-    cfg: TrainConfig,
-    progress: Progress | None,
-    start: float,
-) -> TrainResult:
-    torch.manual_seed(cfg.seed)
-    model = BiLSTMDetector()
-    mean, std = input_stats(train_runs, name)
+def _run_job(job: Job) -> JobResult:
+    """Train one job (in a worker process, or in this one)."""
+    torch.set_num_threads(job.config.threads)
+    # The LSTM's backward through 500 steps makes denormal floats, which cost the CPU about 3x
+    # (measured: 36 vs 11 ms per window); flushing them to zero changes nothing above 1e-38.
+    torch.set_flush_denormal(True)
+    runs = _RUNS
+    train_runs = [runs[i] for i in job.train]
+    val_runs = [runs[i] for i in job.val]
+    cfg = job.config
+    torch.manual_seed(job.seed)
+    model = BiLSTMDetector(transform=cfg.transform)
+    counts: dict[str, int] = {}
+    x0, y0 = draw_windows(
+        train_runs, job.model, np.random.default_rng([job.seed, 2, 1]), job.sampling, counts
+    )
+    mean, std = feature_stats(model, x0)
     model.set_input_stats(torch.from_numpy(mean), torch.from_numpy(std))
-
-    x_val, y_val = draw_windows(val_runs, name, np.random.default_rng([cfg.seed, 1]), cfg.val_sampling)
-    n_replay = n_replay_windows(val_runs, name)
-    n_seg = _windows_of(train_runs, name)
-    if cfg.sampling is None:
-        sampling, budget_epochs = plan_sampling(cfg.budget_s, n_seg, len(x_val), n_replay)
-    else:
-        sampling = cfg.sampling
-        budget_epochs = epochs_allowed(
-            cfg.budget_s, n_seg * (sampling.n_far + sampling.n_near), len(x_val), n_replay
-        )
-    max_epochs = min(cfg.max_epochs, budget_epochs)
+    val_counts: dict[str, int] = {}
+    half = cfg.val_windows_per_segment // 2
+    val_sampling = Sampling(n_far=half, n_near=cfg.val_windows_per_segment - half, n_hard=0)
+    x_val, y_val = draw_windows(
+        val_runs, job.model, np.random.default_rng([job.seed, 1]), val_sampling, val_counts
+    )
 
     opt = torch.optim.Adam(model.parameters(), lr=cfg.learning_rate)
     loss_fn = nn.BCEWithLogitsLoss()
-    best_loss, best_epoch, best_state = math.inf, 0, copy.deepcopy(model.state_dict())
-    history: list[EpochStats] = []
-    stop = "max_epochs" if max_epochs == cfg.max_epochs else "budget"
-    passes = 0
-    for epoch in range(1, max_epochs + 1):
-        rng = np.random.default_rng([cfg.seed, 2, epoch])
-        x, y = draw_windows(train_runs, name, rng, sampling)
+    history: list[dict[str, Any]] = []
+    checkpoints: list[dict[str, np.ndarray]] = []
+    online: list[dict[str, Any] | None] = []
+    start = time.perf_counter()
+    evals = eval_epochs(job.epochs, cfg.min_epochs, cfg.eval_every)
+    for epoch in range(1, job.epochs + 1):
+        rng = np.random.default_rng([job.seed, 2, epoch])
+        x, y = (x0, y0) if epoch == 1 else draw_windows(train_runs, job.model, rng, job.sampling)
         order = rng.permutation(len(x))
         model.train()
         total = 0.0
@@ -298,85 +367,30 @@ def _train(
             loss.backward()
             opt.step()
             total += loss.item() * len(idx)
-        passes += len(x)
         model.eval()
-        t_val = time.perf_counter()
-        val_loss, _ = _bce(model, x_val, y_val)
-        val_s_per_window = (time.perf_counter() - t_val) / max(len(x_val), 1)
-        if val_loss < best_loss:
-            best_loss, best_epoch, best_state = val_loss, epoch, copy.deepcopy(model.state_dict())
-        elapsed = time.perf_counter() - start
-        stats = EpochStats(name, epoch, max_epochs, total / max(len(x), 1), val_loss, best_loss, elapsed)
-        history.append(stats)
-        if progress is not None:
-            progress(stats)
-        if epoch == max_epochs:
-            break
-        if epoch - best_epoch >= cfg.patience:
-            stop = "early_stopping"
-            break
-        # Wall-clock guard: another epoch and the replay would overrun the budget only if the
-        # machine is slower than measured (e.g. shared); then the epoch count is no longer
-        # deterministic, and the sidecar says so.
-        epoch_s = elapsed - (history[-2].elapsed_s if len(history) > 1 else 0.0)
-        replay_s = n_replay * val_s_per_window
-        if elapsed + epoch_s + replay_s > cfg.budget_s:
-            stop = "wall_clock"
-            break
-    model.load_state_dict(best_state)
-    model.eval()
-    train_time = time.perf_counter() - start
+        checkpoints.append({k: v.detach().clone().numpy() for k, v in model.state_dict().items()})
+        evaluate = bool(val_runs) and epoch in evals
+        val_loss = _bce(model, x_val, y_val) if evaluate and len(x_val) else None
+        metrics = detector_metrics(model, val_runs, job.model) if evaluate else None
+        online.append(metrics)
+        row = {
+            "epoch": epoch,
+            "train_loss": total / max(len(x), 1),
+            "val_loss": val_loss,
+            "early": None if metrics is None else metrics["early"],
+            "misses": None if metrics is None else metrics["misses"],
+            "delay_median_s": None if metrics is None else metrics["delay_median_s"],
+            "elapsed_s": round(time.perf_counter() - start, 2),
+        }
+        history.append(row)
+        if _PROGRESS is not None:
+            _PROGRESS.put((job.model, job.name, job.epochs, row))
+    return JobResult(job.name, history, checkpoints, counts, val_counts, online)
 
-    val_loss, val_acc = _bce(model, x_val, y_val)
-    detector = detector_metrics(model, val_runs, name)
-    sidecar: dict[str, Any] = {
-        "model": name,
-        "training_data": {
-            "train": data_summary(train_runs),
-            "validation": data_summary(val_runs),
-            "selected_of": len(chosen),
-            "split": "by run",
-            "label_source": sorted({r.label_source for r in chosen}),
-        },
-        "training": {
-            "seed": cfg.seed,
-            "loss": "binary cross-entropy",
-            "optimizer": "Adam",
-            "learning_rate": cfg.learning_rate,
-            "batch_size": cfg.batch_size,
-            "max_epochs": cfg.max_epochs,
-            "epochs_allowed_by_budget": budget_epochs,
-            "epochs_run": len(history),
-            "best_epoch": best_epoch,
-            "stopped_by": stop,
-            "patience": cfg.patience,
-            "threads": cfg.threads,
-            "budget_s": cfg.budget_s,
-            "window_passes": passes,
-            "sampling": asdict(sampling),
-            "training_time_s": round(train_time, 2),
-            "history": [
-                {
-                    "epoch": h.epoch,
-                    "train_loss": h.train_loss,
-                    "val_loss": h.val_loss,
-                    "elapsed_s": h.elapsed_s,
-                }
-                for h in history
-            ],
-        },
-        "validation": {
-            "loss": val_loss,
-            "accuracy": val_acc,
-            "n_windows": len(x_val),
-            "positive_fraction": float(y_val.mean()) if len(y_val) else None,
-        },
-        "detector": detector,
-        "n_parameters": n_parameters(model),
-        "code_version": code_version(),
-    }
-    sidecar["training"]["total_time_s"] = round(time.perf_counter() - start, 2)
-    return TrainResult(model, sidecar, history)
+
+def _init_worker(threads: int) -> None:
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    torch.set_num_threads(threads)
 
 
 # --- detector metrics ------------------------------------------------------------------------
@@ -386,10 +400,10 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
     """Replay ``model`` online on ``runs``' ``name`` segments and measure its fires.
 
     Returns:
-        ``n_segments``, ``fired``, ``early`` (fires before the true end), ``misses`` (no fire
-        within the segment), ``delay_median_s`` and ``delay_p95_s`` of fire time minus true end
-        over the fires, ``reference`` counts (true end from the log or the label), and one row
-        per segment.
+        ``n_segments``, ``on_arrival`` (segments done on arrival), ``fired``, ``early`` (fires
+        before the true end), ``misses`` (no fire within the segment), ``delay_median_s`` and
+        ``delay_p95_s`` of fire time minus true end over the fires, ``reference`` counts (true
+        end from the log or the label), and one row per segment.
     """
     rows = []
     for r in runs:
@@ -402,7 +416,9 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
             rows.append(
                 {
                     "run": r.name,
+                    "position": r.position,
                     "index": s.index,
+                    "on_arrival": s.on_arrival,
                     "threshold": s.threshold,
                     "moving_average": s.moving_average,
                     "every_n_steps": r.detector_every_n_steps,
@@ -413,9 +429,15 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
                     "delay_s": None if fire_s is None else fire_s - ref,
                 }
             )
+    return summarise_rows(rows)
+
+
+def summarise_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Counts and delay quantiles of replayed segments (see :func:`detector_metrics`)."""
     delays = np.array([row["delay_s"] for row in rows if row["delay_s"] is not None])
     return {
         "n_segments": len(rows),
+        "on_arrival": sum(bool(row.get("on_arrival")) for row in rows),
         "fired": len(delays),
         "early": int(np.sum(delays < 0)),
         "misses": sum(row["fire_s"] is None for row in rows),
@@ -425,8 +447,309 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
             "true_end": sum(row["reference"] == "true_end" for row in rows),
             "label": sum(row["reference"] == "label" for row in rows),
         },
-        "segments": rows,
+        "segments": list(rows),
     }
+
+
+# --- choosing the epoch ----------------------------------------------------------------------
+
+
+def choose_epoch(folds: Sequence[JobResult], min_epochs: int) -> tuple[int, dict[str, Any]]:
+    """The epoch (1-based) whose folds together fire early least, then miss least, then have
+    the smallest median delay (ties: the earliest); at least ``min_epochs`` where run.
+
+    Returns:
+        The epoch and the pooled replay metrics of the folds at it.
+    """
+    n = min(len(f.online) for f in folds)
+    evaluated = [e for e in range(1, n + 1) if all(f.online[e - 1] is not None for f in folds)]
+    candidates = [e for e in evaluated if e >= min_epochs] or evaluated
+    if not candidates:
+        raise TrainingDataError("no epoch was replayed on the held-out positions")
+    best: tuple[tuple[float, ...], int, dict[str, Any]] | None = None
+    for e in candidates:
+        rows = [row for f in folds for row in (f.online[e - 1] or {"segments": []})["segments"]]
+        pooled = summarise_rows(rows)
+        delay = pooled["delay_median_s"]
+        key = (pooled["early"], pooled["misses"], math.inf if delay is None else abs(delay))
+        if best is None or key < best[0]:
+            best = (key, e, pooled)
+    assert best is not None  # candidates is not empty
+    return best[1], best[2]
+
+
+# --- one model -------------------------------------------------------------------------------
+
+
+def model_plan(name: str, chosen: Sequence[LabelledRun], cfg: TrainConfig, epochs: int) -> ModelPlan:
+    """The per-epoch training segments and the forward windows of model ``name``'s jobs."""
+    positions = {r.position for r in chosen}
+    n_seg = _n_segments(chosen, name)
+    n_evals = len(eval_epochs(epochs, cfg.min_epochs, cfg.eval_every))
+    forward = n_evals * (n_replay_windows(chosen, name) + n_seg * cfg.val_windows_per_segment)
+    return ModelPlan(segment_sets=n_seg * len(positions), forward_windows=forward)
+
+
+def plan_jobs(
+    name: str, chosen: Sequence[LabelledRun], offset: int, cfg: TrainConfig, sampling: Sampling, epochs: int
+) -> list[Job]:
+    """The folds (one per training position) and the final job of model ``name``.
+
+    ``offset`` is the index of ``chosen[0]`` in the pool's run list.
+
+    Raises:
+        TrainingDataError: the runs stand at fewer than two training positions.
+    """
+    positions = sorted({r.position for r in chosen})
+    if len(positions) < 2:
+        raise TrainingDataError(
+            f"model {name}: its runs stand at {len(positions)} training position(s); leaving one "
+            "position out needs runs at two or more"
+        )
+    per_seg = sampling.n_far + sampling.n_near + sampling.n_hard
+    jobs = []
+    for p in [*positions, FINAL]:
+        train = tuple(offset + i for i, r in enumerate(chosen) if r.position != p)
+        val = tuple(offset + i for i, r in enumerate(chosen) if r.position == p)
+        held = [chosen[i - offset] for i in val]
+        cost = epochs * per_seg * _n_segments(
+            [chosen[i - offset] for i in train], name
+        ) + FORWARD_FRACTION * (n_replay_windows(held, name))
+        # Every job of a model starts from the same weights and draws with the same seed.
+        jobs.append(Job(name, p, train, val, cfg.seed, epochs, sampling, cfg, cost))
+    return jobs
+
+
+def _assemble(
+    name: str,
+    chosen: Sequence[LabelledRun],
+    jobs: Sequence[Job],
+    results: dict[str, JobResult],
+    cfg: TrainConfig,
+    elapsed_s: float,
+) -> TrainResult:
+    folds = [results[j.name] for j in jobs if j.name != FINAL]
+    final = results[FINAL]
+    epochs_done = min(len(r.checkpoints) for r in results.values())
+    epoch, pooled = choose_epoch(folds, cfg.min_epochs)
+    model = BiLSTMDetector(transform=cfg.transform)
+    model.load_state_dict({k: torch.from_numpy(v) for k, v in final.checkpoints[epoch - 1].items()})
+    model.eval()
+    by_name = {j.name: j for j in jobs}
+    fold_rows = []
+    for f in folds:
+        m = f.online[epoch - 1] or summarise_rows([])
+        job = by_name[f.name]
+        fold_rows.append(
+            {
+                "held_out": f.name,
+                "runs_train": len(job.train),
+                "runs_held_out": len(job.val),
+                "n_segments": m["n_segments"],
+                "on_arrival": m["on_arrival"],
+                "fired": m["fired"],
+                "early": m["early"],
+                "misses": m["misses"],
+                "delay_median_s": m["delay_median_s"],
+                "delay_p95_s": m["delay_p95_s"],
+                "window_val_loss": f.history[epoch - 1]["val_loss"],
+            }
+        )
+    val_losses = [r["window_val_loss"] for r in fold_rows if r["window_val_loss"] is not None]
+    mean_val = float(np.mean(val_losses)) if val_losses else None
+    job0 = jobs[-1]
+    sidecar: dict[str, Any] = {
+        "model": name,
+        "training_data": {
+            "all": data_summary(chosen),
+            "positions": sorted({r.position for r in chosen}),
+            "selected_of": len(chosen),
+            "max_runs": cfg.max_runs,
+            "split": "leave one training position out",
+            "label_source": sorted({r.label_source for r in chosen}),
+            "windows_per_epoch": final.window_counts,
+            "held_out_windows": {k: sum(f.val_window_counts.get(k, 0) for f in folds) for k in WINDOW_KINDS},
+        },
+        "training": {
+            "seed": cfg.seed,
+            "loss": "binary cross-entropy",
+            "optimizer": "Adam",
+            "learning_rate": cfg.learning_rate,
+            "batch_size": cfg.batch_size,
+            "max_epochs": cfg.max_epochs,
+            "epochs_planned": job0.epochs,
+            "epochs_run": epochs_done,
+            "chosen_epoch": epoch,
+            "min_epochs": cfg.min_epochs,
+            "evaluated_epochs": eval_epochs(job0.epochs, cfg.min_epochs, cfg.eval_every),
+            "selection": "leave-one-position-out online replay: fewest early fires, then misses, "
+            "then smallest |median delay|",
+            "threads": cfg.threads,
+            "workers": cfg.workers,
+            "budget_s": cfg.budget_s,
+            "sampling": asdict(job0.sampling),
+            "training_time_s": round(elapsed_s, 2),
+            "curves": {r.name: r.history for r in results.values()},
+        },
+        "validation": {
+            "method": "leave one training position out (window loss of the folds at the chosen epoch)",
+            "loss": mean_val,
+            "near_chance": mean_val is None or mean_val > NEAR_CHANCE_LOSS,
+        },
+        "lopo": {
+            "epoch": epoch,
+            "folds": fold_rows,
+            "total": {k: v for k, v in pooled.items() if k != "segments"},
+        },
+        "detector": pooled,
+        "n_parameters": n_parameters(model),
+        "code_version": code_version(),
+    }
+    history = [
+        EpochStats(
+            name,
+            r.name,
+            h["epoch"],
+            job0.epochs,
+            h["train_loss"],
+            h["val_loss"],
+            h["early"],
+            h["misses"],
+            h["elapsed_s"],
+        )
+        for r in results.values()
+        for h in r.history
+    ]
+    return TrainResult(model, sidecar, history)
+
+
+def _choose_runs(name: str, runs: Sequence[LabelledRun], cfg: TrainConfig) -> list[LabelledRun]:
+    if name not in MODEL_NAMES:
+        raise BlendctlError(f"unknown model {name!r}; Table II models: {', '.join(MODEL_NAMES)}")
+    chosen = select_runs(runs, name, cfg.seed, cfg.max_runs)
+    if not chosen:
+        raise TrainingDataError(f"model {name}: no labelled run has a BO it decides")
+    return chosen
+
+
+def train_many(
+    names: Sequence[str],
+    runs: Sequence[LabelledRun],
+    config: TrainConfig | None = None,
+    progress: Progress | None = None,
+    on_model: Callable[[TrainResult], None] | None = None,
+) -> list[TrainResult]:
+    """Train the Table II models ``names`` on ``runs``, their folds and final jobs sharing one
+    pool of ``config.workers`` processes (the largest job first).
+
+    Args:
+        on_model: Called with each model as soon as all its jobs are done (e.g. to save it).
+
+    Raises:
+        TrainingDataError: a model has no run, or its runs stand at one position only.
+    """
+    global _RUNS, _PROGRESS
+    cfg = config or TrainConfig()
+    chosen: dict[str, list[LabelledRun]] = {n: _choose_runs(n, runs, cfg) for n in names}
+    pool_runs: list[LabelledRun] = []
+    epochs = min(cfg.max_epochs, TARGET_EPOCHS) if cfg.sampling is None else cfg.max_epochs
+    sampling = cfg.sampling or plan_sampling(
+        cfg.budget_s, cfg.workers, [model_plan(n, chosen[n], cfg, epochs) for n in names], epochs
+    )
+    jobs: dict[str, list[Job]] = {}
+    for n in names:
+        jobs[n] = plan_jobs(n, chosen[n], len(pool_runs), cfg, sampling, epochs)
+        pool_runs.extend(chosen[n])
+    _RUNS = pool_runs
+    start = time.perf_counter()
+    results: dict[str, dict[str, JobResult]] = {n: {} for n in names}
+    out: dict[str, TrainResult] = {}
+    order = sorted((j for js in jobs.values() for j in js), key=lambda j: -j.cost)
+
+    def finish(job: Job, result: JobResult) -> None:
+        results[job.model][job.name] = result
+        if len(results[job.model]) == len(jobs[job.model]):
+            trained = _assemble(
+                job.model,
+                chosen[job.model],
+                jobs[job.model],
+                results[job.model],
+                cfg,
+                time.perf_counter() - start,
+            )
+            out[job.model] = trained
+            if on_model is not None:
+                on_model(trained)
+
+    def report(item: tuple[str, str, int, dict[str, Any]]) -> None:
+        if progress is None:
+            return
+        model, job_name, total, h = item
+        progress(
+            EpochStats(
+                model,
+                job_name,
+                h["epoch"],
+                total,
+                h["train_loss"],
+                h["val_loss"],
+                h["early"],
+                h["misses"],
+                h["elapsed_s"],
+            )
+        )
+
+    try:
+        if cfg.workers <= 1:
+            _PROGRESS = None
+            threads_before = torch.get_num_threads()
+            try:
+                for job in order:
+                    result = _run_job(job)
+                    for h in result.history:
+                        report((job.model, job.name, job.epochs, h))
+                    finish(job, result)
+            finally:
+                torch.set_num_threads(threads_before)
+        else:
+            ctx = multiprocessing.get_context("fork")
+            _PROGRESS = ctx.Queue()
+            with ProcessPoolExecutor(
+                max_workers=cfg.workers, mp_context=ctx, initializer=_init_worker, initargs=(cfg.threads,)
+            ) as pool:
+                futures: dict[Future[JobResult], Job] = {pool.submit(_run_job, j): j for j in order}
+                pending = set(futures)
+                while pending:
+                    try:
+                        report(_PROGRESS.get(timeout=0.2))
+                    except queue.Empty:
+                        pass
+                    for fut in [f for f in pending if f.done()]:
+                        pending.discard(fut)
+                        finish(futures[fut], fut.result())
+                while True:
+                    try:
+                        report(_PROGRESS.get_nowait())
+                    except queue.Empty:
+                        break
+    finally:
+        _RUNS, _PROGRESS = [], None
+    return [out[n] for n in names]
+
+
+def train_model(
+    name: str,
+    runs: Sequence[LabelledRun],
+    config: TrainConfig | None = None,
+    progress: Progress | None = None,
+) -> TrainResult:
+    """Train the Table II model ``name`` on the labelled ``runs`` (leave-one-position-out folds
+    and the final model) and measure it; see the module docstring.
+
+    Raises:
+        TrainingDataError: no run holds a ``name`` segment, or they stand at one position only.
+    """
+    return train_many([name], runs, config, progress)[0]
 
 
 # --- all models ------------------------------------------------------------------------------
@@ -441,14 +764,15 @@ def train_models(
     progress: Progress | None = None,
 ) -> list[tuple[Path, dict[str, Any]]]:
     """Train the named models (default: every Table II model with data) on the labelled logs
-    under ``logs`` and write each to ``out/NAME.safetensors`` + ``NAME.json``.
+    under ``logs`` and write each to ``out/NAME.safetensors`` + ``NAME.json`` as soon as it is
+    done.
 
     Returns:
         ``(weights file, sidecar)`` per model written.
 
     Raises:
         BlendctlError: an unknown model name; no usable labelled log; a named model without
-            enough runs; no model could be trained.
+            runs at two training positions; no model could be trained.
     """
     say = note or (lambda _msg: None)
     unknown = [m for m in models or () if m not in MODEL_NAMES]
@@ -458,21 +782,27 @@ def train_models(
         )
     runs = load_runs(logs, say)
     wanted = list(dict.fromkeys(models)) if models else list(MODEL_NAMES)
-    counts = {m: sum(bool(r.segments_for(m)) for r in runs) for m in wanted}
-    short = [m for m in wanted if counts[m] < 2]
+    positions = {m: {r.position for r in runs if r.segments_for(m)} for m in wanted}
+    short = [m for m in wanted if len(positions[m]) < 2]
     if models and short:
         raise TrainingDataError(
-            f"{logs}: too few labelled runs for {', '.join(f'{m} ({counts[m]})' for m in short)}; "
-            "each model needs at least 2 (one held out)"
+            f"{logs}: too few training positions for {', '.join(f'{m} ({len(positions[m])})' for m in short)}; "
+            "each model needs labelled runs at two or more (one is held out at a time)"
         )
     for m in short:
-        say(f"{m}: {counts[m]} labelled run(s), needs at least 2: not trained")
+        say(f"{m}: labelled runs at {len(positions[m])} training position(s), needs 2 or more: not trained")
     todo = [m for m in wanted if m not in short]
     if not todo:
-        raise TrainingDataError(f"{logs}: no model has at least 2 labelled runs to train on")
-    written = []
-    for m in todo:
-        result = train_model(m, runs, config, progress)
-        weights, _ = save_model(out / m, result.model, result.sidecar)
+        raise TrainingDataError(f"{logs}: no model has labelled runs at two training positions")
+    written: list[tuple[Path, dict[str, Any]]] = []
+
+    def save(result: TrainResult) -> None:
+        weights, _ = save_model(out / result.sidecar["model"], result.model, result.sidecar)
         written.append((weights, result.sidecar))
-    return written
+
+    train_many(todo, runs, config, progress, on_model=save)
+    order = {m: i for i, m in enumerate(todo)}
+    return sorted(written, key=lambda w: order[w[1]["model"]])
+
+
+__all__ = ["WINDOW", "TrainConfig", "TrainResult", "detector_metrics", "train_model", "train_models"]
