@@ -389,7 +389,7 @@ def train(
     to choose the epoch and to measure transfer) and write them to --out."""
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-    from blendctl.memory.features import TRANSFORMS
+    from blendctl.memory.features import DEFAULT_TRANSFORM, TRANSFORMS
     from blendctl.memory.train import (
         DEFAULT_BUDGET_S,
         MAX_RUNS_PER_MODEL,
@@ -406,7 +406,7 @@ def train(
         budget_s=budget_s or DEFAULT_BUDGET_S,
         max_runs=max_runs or MAX_RUNS_PER_MODEL,
         workers=workers or WORKERS,
-        **({"transform": transform} if transform else {}),
+        transform=transform or DEFAULT_TRANSFORM,
     )
     progress = Progress(
         TextColumn("{task.description}"),

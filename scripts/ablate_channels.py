@@ -32,9 +32,8 @@ SAMPLING = Sampling(n_far=8, n_near=8, n_hard=8)
 
 def _outputs(model: BiLSTMDetector, feats: torch.Tensor, batch: int = 128) -> np.ndarray:
     with torch.inference_mode():
-        return np.concatenate(
-            [torch.sigmoid(model.logits_of_features(feats[i : i + batch])).numpy() for i in range(0, len(feats), batch)]
-        )
+        parts = [model.logits_of_features(feats[i : i + batch]) for i in range(0, len(feats), batch)]
+        return torch.sigmoid(torch.cat(parts)).numpy()
 
 
 def _bce(y_hat: np.ndarray, y: np.ndarray) -> float:

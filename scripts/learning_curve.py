@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from blendctl.memory.dataset import load_runs, select_runs
-from blendctl.memory.model import MODEL_NAMES, load_model
+from blendctl.memory.model import MODEL_NAMES, load_model, save_model
 from blendctl.memory.train import (
     TARGET_EPOCHS,
     TrainConfig,
@@ -33,7 +33,6 @@ from blendctl.memory.train import (
     plan_sampling,
     train_many,
 )
-from blendctl.memory.model import save_model
 
 CLI = [sys.executable, "-m", "blendctl.cli"]
 
@@ -42,7 +41,10 @@ def train_point(logs: Path, n: int, out: Path) -> None:
     """Train the six models on at most ``n`` runs each, with the 40-run sampling, into ``out``."""
     runs = load_runs(logs)
     base = TrainConfig()
-    plans = [model_plan(m, select_runs(runs, m, base.seed, base.max_runs), base, TARGET_EPOCHS) for m in MODEL_NAMES]
+    plans = [
+        model_plan(m, select_runs(runs, m, base.seed, base.max_runs), base, TARGET_EPOCHS)
+        for m in MODEL_NAMES
+    ]
     sampling = plan_sampling(base.budget_s, base.workers, plans, TARGET_EPOCHS)
     cfg = TrainConfig(max_runs=n, sampling=sampling, max_epochs=TARGET_EPOCHS)
     out.mkdir(parents=True, exist_ok=True)
@@ -54,11 +56,12 @@ def train_point(logs: Path, n: int, out: Path) -> None:
     train_many(list(MODEL_NAMES), runs, cfg, on_model=save)
 
 
-def campaign(models: Path, out: Path) -> dict[str, str]:
-    """Learned success per 'variant position' of the default campaign with ``models``."""
-    subprocess.run(
-        [*CLI, "campaign", "--methods", "learned", "--models", str(models), "--out", str(out)], check=True
-    )
+def campaign(models: Path, out: Path, run: bool = True) -> dict[str, str]:
+    """Learned success per 'variant position' of the default campaign with ``models`` (run into
+    ``out``, or read from the campaign already there when ``run`` is false)."""
+    if run:
+        args = [*CLI, "campaign", "--methods", "learned", "--models", str(models), "--out", str(out)]
+        subprocess.run(args, check=True)
     counts: dict[str, list[int]] = {}
     for result in sorted((out / "runs").glob("*/*-learned-s*.json")):
         data = json.loads(result.read_text(encoding="utf-8"))
@@ -84,16 +87,25 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--runs", type=int, nargs="+", default=[10, 20, 40])
     ap.add_argument("--out", type=Path, default=Path("logs/curve"))
     ap.add_argument("--reuse", action="append", default=[], help="N=DIR: take point N's models from DIR")
+    ap.add_argument(
+        "--campaign-from",
+        action="append",
+        default=[],
+        help="N=DIR: read point N's learned runs from a campaign in DIR",
+    )
     ap.add_argument("--no-campaign", action="store_true")
     args = ap.parse_args(argv)
     reuse = {int(k): Path(v) for k, v in (item.split("=", 1) for item in args.reuse)}
+    done = {int(k): Path(v) for k, v in (item.split("=", 1) for item in args.campaign_from)}
     rows = []
     for n in args.runs:
         models = reuse.get(n, args.out / f"models-{n}")
         if n not in reuse and not all((models / f"{m}.json").is_file() for m in MODEL_NAMES):
             train_point(args.logs, n, models)
         row: dict[str, Any] = {"n": n, "models": str(models), "lopo": lopo(models)}
-        if not args.no_campaign:
+        if n in done:
+            row["campaign"] = campaign(models, done[n], run=False)
+        elif not args.no_campaign:
             row["campaign"] = campaign(models, args.out / f"campaign-{n}")
         rows.append(row)
         (args.out / "curve.json").write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")

@@ -487,3 +487,40 @@ def test_cli_train_writes_models(log_dir: Path, tmp_path: Path) -> None:
     assert (
         side["training"]["epochs_run"] >= 1 and side["detector"]["n_segments"] == 5
     )  # every run held out once
+
+
+def test_goal_augmentation_moves_only_the_goal_within_the_tolerances() -> None:
+    from blendctl.memory.dataset import augment_goal
+
+    rng = np.random.default_rng(4)
+    w = rng.normal(0.0, 1e-3, size=(64, WINDOW, 32)).astype(np.float32)
+    w[..., 27] = -0.002  # 2 mm below the believed goal
+    w[..., 30] = 0.3 * 9.81 * w[..., 27]  # E_PE of a 0.3 kg tool
+    out = augment_goal(w, (0.0025, 0.001), rng)
+    shift = (out[..., 25:28] - w[..., 25:28]).astype(np.float64)
+    # one constant offset per window, inside the disc and the height band
+    assert np.allclose(shift, shift[:, :1], atol=1e-7)
+    assert np.all(np.hypot(shift[:, 0, 0], shift[:, 0, 1]) <= 0.0025 + 1e-7)
+    assert np.all(np.abs(shift[:, 0, 2]) <= 0.001 + 1e-7) and np.ptp(shift[:, 0, 2]) > 1e-3
+    np.testing.assert_allclose(out[..., 28], np.linalg.norm(out[..., 25:28], axis=-1), rtol=1e-5)
+    np.testing.assert_allclose(out[..., 30], 0.3 * 9.81 * out[..., 27], rtol=1e-4, atol=1e-8)
+    untouched = [i for i in range(32) if i not in (25, 26, 27, 28, 30)]
+    np.testing.assert_array_equal(out[..., untouched], w[..., untouched])
+    assert augment_goal(w, (0.0, 0.0), rng) is w
+
+
+def test_a_shallow_arrival_teaches_nothing(runs: list[LabelledRun]) -> None:
+    from blendctl.memory.dataset import SHALLOW_ARRIVAL, teaches
+
+    run = runs[0]
+    seg = run.segments_for("establish_contact")[0]
+    arrived = type(seg)(**{**seg.__dict__, "label": seg.start, "on_arrival": True})
+    for depth_m, kept in ((0.0005, False), (0.0015, False), (0.003, True)):
+        pqm = run.pqm.copy()
+        pqm[:, 27] = -depth_m  # the tip this far below the believed goal
+        deep = _with(run, pqm=pqm, segments=(arrived,), goal_uncertainty_m=(0.0025, 0.001))
+        assert teaches(deep, arrived) is kept
+        counts: dict[str, int] = {}
+        _, y = draw_windows([deep], "establish_contact", np.random.default_rng(0), Sampling(4, 4, 0), counts)
+        assert (len(y) == 8) is kept and counts.get(SHALLOW_ARRIVAL, 0) == (not kept)
+    assert teaches(run, seg)  # a segment with its event in it always teaches

@@ -21,7 +21,7 @@ import torch
 from blendctl.control import kernels
 from blendctl.executor import run_trial
 from blendctl.memory.dataset import current_from
-from blendctl.memory.model import WINDOW, MODEL_NAMES, BiLSTMDetector, load_model
+from blendctl.memory.model import MODEL_NAMES, WINDOW, BiLSTMDetector, load_model
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
 

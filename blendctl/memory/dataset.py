@@ -20,7 +20,12 @@ Which windows teach the event (decided here, counted per kind in every sidecar):
   while contact was made) has no event inside it. What it teaches is the state the loop then
   meets: the tool already in the mouth, below the surface by the drop, held by the walls; its
   windows from ``current`` on are positives, counted apart (``positive_on_arrival``), so that
-  the detector ends such a BO at once instead of searching on until the timeout.
+  the detector ends such a BO at once instead of searching on until the timeout. That state is
+  only told apart from a tool pressed on the flat by its depth below the believed goal, which
+  the goal's own tolerance blurs (:func:`augment_goal`): a segment whose tip is not deeper than
+  twice that tolerance (2 mm here) when the BO becomes current teaches nothing a robot could
+  rely on and is left out (counted as ``left_out_on_arrival_shallow``); online such a BO searches
+  on until the tool drops the rest of the way.
 * Hard negatives, oversampled (``Sampling.n_hard``): windows before the label in which the tool
   is pressed and still (tip speed below :data:`STILL_SPEED_M_S` over the window's last
   :data:`STILL_SPAN_S`, |f_ext| above :data:`PRESSED_N`) -- pressed on the flat beside the
@@ -148,6 +153,8 @@ class LabelledRun:
         segments: The labelled BOs that have a Table II model.
         detector_every_n_steps: The recipe's detector rate [steps].
         label_source: Who labelled it (the labels file's ``labeller``/``method``).
+        goal_uncertainty_m: How far the true goal may lie from the believed one, from the
+            log's recipe: (xy radius, +- height) [m] (see :func:`augment_goal`).
     """
 
     path: Path
@@ -160,6 +167,7 @@ class LabelledRun:
     segments: tuple[Segment, ...]
     detector_every_n_steps: int
     label_source: str
+    goal_uncertainty_m: tuple[float, float] = (0.0, 0.0)
     _padded: list[np.ndarray] = field(default_factory=list, repr=False, compare=False)
 
     @property
@@ -240,6 +248,18 @@ def _table_ii(recipe_yaml: str | None, index: int, model: str) -> tuple[float, i
     return delta, k, None
 
 
+def goal_uncertainty(recipe_yaml: str | None) -> tuple[float, float]:
+    """(xy radius, +- height) [m] by which the true goal may differ from the believed one in
+    the log's recipe: the fixture's offset, and its height plus the TCP length tolerance."""
+    if not recipe_yaml:
+        return 0.0, 0.0
+    try:
+        rand = parse_recipe(recipe_yaml, "<log recipe>").simulation.randomisation
+    except RecipeError:
+        return 0.0, 0.0
+    return rand.fixture_offset_m, rand.fixture_height_m + rand.tool_length_m
+
+
 def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
     """Load one labelled run (PQMs, segments with their Table II parameters).
 
@@ -312,6 +332,7 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         segments=tuple(segments),
         detector_every_n_steps=int(every or DEFAULT_DETECTOR_EVERY_N_STEPS),
         label_source=source,
+        goal_uncertainty_m=goal_uncertainty(recipe_yaml),
     )
 
 
@@ -406,6 +427,21 @@ PRESSED_N = 0.5
 """|f_ext| above this [N] is pressing (five times the force sensing's noise)."""
 
 WINDOW_KINDS = ("positive", "positive_on_arrival", "negative", "hard_negative_still", "hard_negative_edge")
+
+SHALLOW_ARRIVAL = "left_out_on_arrival_shallow"
+"""Count key of the segments done on arrival too shallow to teach (see the module docstring)."""
+
+
+def teaches(run: LabelledRun, seg: Segment) -> bool:
+    """Whether ``seg`` gives training windows: every segment but one done on arrival whose tip,
+    when the BO became current, is not deeper below the believed goal than twice the goal's
+    height tolerance (``run.goal_uncertainty_m[1]``)."""
+    if not seg.on_arrival:
+        return True
+    depth_m = -float(run.pqm[seg.current, 27])  # x~_dist z: tip below the believed goal
+    return depth_m > 2.0 * run.goal_uncertainty_m[1]
+
+
 """What each drawn window is, as counted in the sidecars."""
 
 
@@ -471,24 +507,65 @@ def window_ends(
     return ends, kinds
 
 
+def augment_goal(
+    windows: np.ndarray, uncertainty_m: tuple[float, float], rng: np.random.Generator
+) -> np.ndarray:
+    """The windows (B, T, 32) with the believed goal moved, one constant offset per window,
+    uniformly within ``uncertainty_m`` (xy disc radius, +- height) [m]: x~_dist, its norm and
+    E_PE (9) change as they would for a goal believed elsewhere; the rest stays (the input
+    transform makes the tip pose window-relative anyway).
+
+    Why: the true goal lies up to the fixture's tolerances from the believed one (a true mouth
+    up to 1 mm above or below the believed height, once the TCP length error is added), so the
+    tip's height *relative to the believed goal* cannot tell a tool pressed on the flat from one
+    that dropped into the lead-in -- only the drop itself can. Drawn again for every epoch, the
+    offsets teach the model exactly that, and no more: a tool 3 mm deep in a socket is still
+    deep after a 1 mm offset.
+    """
+    xy_radius, height = uncertainty_m
+    if len(windows) == 0 or (xy_radius <= 0 and height <= 0):
+        return windows
+    n = len(windows)
+    radius = xy_radius * np.sqrt(rng.random(n))
+    angle = rng.uniform(0.0, 2 * np.pi, n)
+    shift = np.stack((radius * np.cos(angle), radius * np.sin(angle), rng.uniform(-height, height, n)), 1)
+    out = windows.copy()
+    dist = out[..., 25:28].astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m_g = np.where(np.abs(dist[..., 2]) > 1e-6, out[..., 30] / dist[..., 2], np.nan)
+    m_g = np.nanmedian(m_g, axis=1, keepdims=True)  # tool mass x g of each window [N]
+    dist += shift[:, None, :]
+    out[..., 25:28] = dist
+    out[..., 28] = np.linalg.norm(dist, axis=-1)
+    out[..., 30] = np.nan_to_num(m_g) * dist[..., 2]
+    return out
+
+
 def draw_windows(
     runs: Sequence[LabelledRun],
     model: str,
     rng: np.random.Generator,
     sampling: Sampling,
     counts: dict[str, int] | None = None,
+    augment: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Windows (B, WINDOW, 32) float32 and labels (B,) float32 of ``model``'s segments.
 
     A window is 1 when it ends at or after its segment's labelled end, else 0. ``counts``,
-    if given, is increased by the drawn windows per :data:`WINDOW_KINDS` entry.
+    if given, is increased by the drawn windows per :data:`WINDOW_KINDS` entry. ``augment``
+    moves each window's believed goal within the run's tolerances (:func:`augment_goal`).
     """
     xs, ys = [], []
     for r in runs:
         dt = float(np.median(np.diff(r.t_s))) if len(r.t_s) > 1 else 1e-3
         for s in r.segments_for(model):
+            if not teaches(r, s):
+                if counts is not None:
+                    counts[SHALLOW_ARRIVAL] = counts.get(SHALLOW_ARRIVAL, 0) + 1
+                continue
             ends, kinds = window_ends(r, s, rng, sampling, dt)
-            xs.append(r.windows(ends))
+            w = r.windows(ends)
+            xs.append(augment_goal(w, r.goal_uncertainty_m, rng) if augment else w)
             ys.append((ends >= s.label).astype(np.float32))
             if counts is not None:
                 for i, name in enumerate(WINDOW_KINDS):

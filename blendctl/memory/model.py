@@ -11,8 +11,8 @@ One model per Table II name (``establish_contact``, ``find_hole``, ...); a model
   so loading never unpickles and never executes code), with ``format_version`` and ``model``
   in its string metadata so that a weights file cannot silently pair with another sidecar;
 * ``NAME.json``: the sidecar, human-readable: format version, model name, the BO kinds it
-  serves, input size, window, input transform and feature names, input statistics, training data summary, validation and detector
-  metrics, training time, code version.
+  serves, input size, window, input transform and feature names, input statistics, training
+  data summary, validation and detector metrics, training time, code version.
 
 :func:`load_model` checks both files against each other and against this code and raises
 :class:`~blendctl.errors.ModelError` naming the file and what is wrong.

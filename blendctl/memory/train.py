@@ -26,8 +26,9 @@ models share one pool, the largest first). The budget is converted to *window pa
 measured cost of one (:data:`SECONDS_PER_WINDOW_PASS`, forward and backward, batch 16, one
 thread; a forward-only pass for validation and replay costs :data:`FORWARD_FRACTION` of it):
 the replays (every :data:`EVAL_EVERY` epochs) and validation are reserved first, and the rest
-sizes the windows per segment for :data:`TARGET_EPOCHS` epochs. Counting passes rather than seconds keeps training
-deterministic for a seed: on a loaded machine training takes longer, it does not change.
+sizes the windows per segment for :data:`TARGET_EPOCHS` epochs. Counting passes rather than
+seconds keeps training deterministic for a seed: on a loaded machine it takes longer, it does
+not change.
 
 Measured on this 2-core machine (torch 2.13 CPU; forward + backward + Adam step of 500 x 32
 windows, per window, median of 6 interleaved repeats):
@@ -45,6 +46,7 @@ slower whenever anything else runs, so each job uses one thread and two jobs run
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import os
@@ -83,6 +85,7 @@ from blendctl.memory.model import (
     n_parameters,
     save_model,
 )
+from blendctl.referee import PREMATURE_GRACE_S
 
 LEARNING_RATE = 1e-3
 """Adam learning rate (Sec. III.A)."""
@@ -334,9 +337,8 @@ def _run_job(job: Job) -> JobResult:
     torch.manual_seed(job.seed)
     model = BiLSTMDetector(transform=cfg.transform)
     counts: dict[str, int] = {}
-    x0, y0 = draw_windows(
-        train_runs, job.model, np.random.default_rng([job.seed, 2, 1]), job.sampling, counts
-    )
+    rng0 = np.random.default_rng([job.seed, 2, 1])
+    x0, y0 = draw_windows(train_runs, job.model, rng0, job.sampling, counts, augment=True)
     mean, std = feature_stats(model, x0)
     model.set_input_stats(torch.from_numpy(mean), torch.from_numpy(std))
     val_counts: dict[str, int] = {}
@@ -355,7 +357,9 @@ def _run_job(job: Job) -> JobResult:
     evals = eval_epochs(job.epochs, cfg.min_epochs, cfg.eval_every)
     for epoch in range(1, job.epochs + 1):
         rng = np.random.default_rng([job.seed, 2, epoch])
-        x, y = (x0, y0) if epoch == 1 else draw_windows(train_runs, job.model, rng, job.sampling)
+        x, y = (
+            (x0, y0) if epoch == 1 else draw_windows(train_runs, job.model, rng, job.sampling, augment=True)
+        )
         order = rng.permutation(len(x))
         model.train()
         total = 0.0
@@ -399,9 +403,15 @@ def _init_worker(threads: int) -> None:
 def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: str) -> dict[str, Any]:
     """Replay ``model`` online on ``runs``' ``name`` segments and measure its fires.
 
+    An *early* fire is one the referee would judge a premature transition: the true end does
+    not follow within :data:`~blendctl.referee.PREMATURE_GRACE_S` (0.25 s). A search detector
+    that fires as the tip starts to drop into the mouth fires some milliseconds before the
+    simulator flags the tip as in it; those are counted apart (``before_true_end``), with the
+    earliest fire's delay (``earliest_s``).
+
     Returns:
-        ``n_segments``, ``on_arrival`` (segments done on arrival), ``fired``, ``early`` (fires
-        before the true end), ``misses`` (no fire within the segment), ``delay_median_s`` and
+        ``n_segments``, ``on_arrival`` (segments done on arrival), ``fired``, ``early``,
+        ``before_true_end``, ``earliest_s``, ``misses`` (no fire within the segment), ``delay_median_s`` and
         ``delay_p95_s`` of fire time minus true end over the fires, ``reference`` counts (true
         end from the log or the label), and one row per segment.
     """
@@ -439,7 +449,9 @@ def summarise_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "n_segments": len(rows),
         "on_arrival": sum(bool(row.get("on_arrival")) for row in rows),
         "fired": len(delays),
-        "early": int(np.sum(delays < 0)),
+        "early": int(np.sum(delays < -PREMATURE_GRACE_S)),
+        "before_true_end": int(np.sum(delays < 0)),
+        "earliest_s": float(delays.min()) if len(delays) else None,
         "misses": sum(row["fire_s"] is None for row in rows),
         "delay_median_s": float(np.median(delays)) if len(delays) else None,
         "delay_p95_s": float(np.percentile(delays, 95)) if len(delays) else None,
@@ -549,6 +561,8 @@ def _assemble(
                 "on_arrival": m["on_arrival"],
                 "fired": m["fired"],
                 "early": m["early"],
+                "before_true_end": m["before_true_end"],
+                "earliest_s": m["earliest_s"],
                 "misses": m["misses"],
                 "delay_median_s": m["delay_median_s"],
                 "delay_p95_s": m["delay_p95_s"],
@@ -588,6 +602,8 @@ def _assemble(
             "workers": cfg.workers,
             "budget_s": cfg.budget_s,
             "sampling": asdict(job0.sampling),
+            "augmentation": "believed goal moved per window within the recipe's fixture offset, "
+            "height and TCP length tolerances (blendctl.memory.dataset.augment_goal)",
             "training_time_s": round(elapsed_s, 2),
             "curves": {r.name: r.history for r in results.values()},
         },
@@ -720,10 +736,8 @@ def train_many(
                 futures: dict[Future[JobResult], Job] = {pool.submit(_run_job, j): j for j in order}
                 pending = set(futures)
                 while pending:
-                    try:
+                    with contextlib.suppress(queue.Empty):
                         report(_PROGRESS.get(timeout=0.2))
-                    except queue.Empty:
-                        pass
                     for fut in [f for f in pending if f.done()]:
                         pending.discard(fut)
                         finish(futures[fut], fut.result())
@@ -785,8 +799,9 @@ def train_models(
     positions = {m: {r.position for r in runs if r.segments_for(m)} for m in wanted}
     short = [m for m in wanted if len(positions[m]) < 2]
     if models and short:
+        counts = ", ".join(f"{m} ({len(positions[m])})" for m in short)
         raise TrainingDataError(
-            f"{logs}: too few training positions for {', '.join(f'{m} ({len(positions[m])})' for m in short)}; "
+            f"{logs}: too few training positions for {counts}; "
             "each model needs labelled runs at two or more (one is held out at a time)"
         )
     for m in short:
