@@ -86,6 +86,17 @@ class MovingAverageTrigger:
         return sum(self._recent) / len(self._recent) if self._recent else 0.0
 
 
+class _Readout(torch.nn.Module):
+    """sigmoid(logits) of transformed features: the part of the model the thread runs."""
+
+    def __init__(self, model: BiLSTMDetector) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, feats: torch.Tensor) -> torch.Tensor:
+        return torch.sigmoid(self.model.logits_of_features(feats))
+
+
 class Detector:
     """A loaded Table II model, ready for single-window calls in the control loop.
 
@@ -104,6 +115,12 @@ class Detector:
         self.path = Path(path)
         self.name: str = self.sidecar["model"]
         self._net: BiLSTMDetector = self.model
+        # The LSTM part as one frozen TorchScript call: the same arithmetic, but one call into
+        # torch instead of a dozen Python-level ones, each of which takes the GIL back from
+        # the control loop when it runs on the detector thread.
+        with torch.inference_mode(False), torch.no_grad():
+            example = torch.zeros(1, WINDOW, INPUT_SIZE)
+            self._lstm = torch.jit.freeze(torch.jit.trace(_Readout(self.model).eval(), example))
 
     @property
     def input_mean(self) -> np.ndarray:
@@ -115,13 +132,30 @@ class Detector:
         """Stored input standard deviations (32,)."""
         return self.model.input_std.numpy().copy()
 
-    def predict(self, window: np.ndarray) -> float:
-        """y_hat in (0, 1) of one raw PQM window (500, 32), oldest sample first."""
+    def features(self, window: np.ndarray) -> torch.Tensor:
+        """The model's input transform (:mod:`blendctl.memory.features`) of one raw PQM window
+        (500, 32), oldest sample first, as a (1, 500, 32) tensor.
+
+        Split from :meth:`predict_features` so that the loop can run these few dozen small
+        tensor operations itself and hand only the LSTM to the detector thread: each small
+        operation takes Python's GIL, and a thread that needs it many times per call waits on
+        the loop's switch interval every time (measured: usb at 50 Hz ran at 3.1x real time
+        with the transform on the detector thread, against 6.7x oracle).
+        """
         w = np.asarray(window, dtype=np.float32)
         if w.shape != (WINDOW, INPUT_SIZE):
             raise ModelError(f"{self.path}: window must have shape ({WINDOW}, {INPUT_SIZE}), got {w.shape}")
         with torch.inference_mode():
-            return float(self._net(torch.from_numpy(w)[None])[0])
+            return self._net.input_features(torch.from_numpy(w)[None])
+
+    def predict_features(self, feats: torch.Tensor) -> float:
+        """y_hat in (0, 1) of one window already transformed by :meth:`features`."""
+        with torch.no_grad():
+            return float(self._lstm(feats)[0])
+
+    def predict(self, window: np.ndarray) -> float:
+        """y_hat in (0, 1) of one raw PQM window (500, 32), oldest sample first."""
+        return self.predict_features(self.features(window))
 
 
 def bench(calls: int = 300, seed: int = 0) -> dict[str, Any]:

@@ -12,6 +12,7 @@ the PQMs of the proprioceptive state, never the ground truth.
 from __future__ import annotations
 
 import math
+import sys
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
@@ -29,6 +30,9 @@ from blendctl.switching.base import (
     condition_met,
     missing_models,
 )
+
+SWITCH_INTERVAL_S = 5e-4
+"""Python's thread switch interval while a pipelined detector runs [s] (see ``__init__``)."""
 
 
 class LearnedPolicy(SwitchingPolicy):
@@ -52,6 +56,13 @@ class LearnedPolicy(SwitchingPolicy):
         self._every = every_n_steps
         self._pipelined = pipelined
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="detector")
+        # The detector thread takes Python's GIL back after each tensor operation; with the
+        # default 5 ms switch interval it waits up to 5 ms each time on the loop (pure Python
+        # between MuJoCo calls), so the call finished only when the loop blocked on it.
+        # Measured, usb at 50 Hz: 3.8x real time at 5 ms, 4.8x at 0.5 ms, 4.7x at 0.1 ms.
+        self._switch_interval_before = sys.getswitchinterval()
+        if pipelined:
+            sys.setswitchinterval(SWITCH_INTERVAL_S)
         self._pending: Future[float] | None = None
         self._ring = np.zeros((WINDOW, INPUT_SIZE), dtype=np.float32)
         self._pos = 0  # next row to write
@@ -122,7 +133,9 @@ class LearnedPolicy(SwitchingPolicy):
         fired = False
         if self._pending is not None:  # the previous tick's window, computed meanwhile
             fired = self._update(self._pending.result())
-        self._pending = self._pool.submit(self._detectors[self._index].predict, window)
+        detector = self._detectors[self._index]
+        # The input transform here, the LSTM on the thread (see Detector.features: the GIL).
+        self._pending = self._pool.submit(detector.predict_features, detector.features(window))
         return fired
 
     def _update(self, y_hat: float) -> bool:
@@ -137,6 +150,7 @@ class LearnedPolicy(SwitchingPolicy):
         """Stop the detector thread (the executor calls it when the run ends)."""
         self._pending = None
         self._pool.shutdown(wait=True, cancel_futures=True)
+        sys.setswitchinterval(self._switch_interval_before)
 
     def detector_output(self) -> tuple[float, float]:
         """(raw y_hat, its moving average) of the latest call; NaN when none ran in this BO."""
