@@ -1,9 +1,10 @@
 """BO ends labelled from the signals (blendctl.memory.label, ``blendctl label``).
 
 Three delayed-oracle runs at training positions (seeds >= 1000, never an evaluation seed) are
-recorded once for the module: usb at T1 (contact, socket search, plug), peg-lt at T2 with a
+recorded once for the module: usb at T1 (contact, socket search, plug), peg-ht at T2 with a
 seed whose peg lands on the chamfer and slides into the mouth while contact is held (the search
-finds its goal met on arrival), and screw-small at T1 (the clutch torque at the seat). Every
+finds its goal met on arrival; a run of the training set, ``blendctl record peg-ht``), and
+screw-small at T1 (the clutch torque at the seat); each with a seed of its variant's block. Every
 label must lie within 50 ms of the simulator's true end, which the labeller never sees.
 """
 
@@ -38,7 +39,7 @@ from blendctl.memory.label import (
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import RunLog, RunLogWriter, read_run
 
-RUNS = (("usb", "T1", 1000), ("peg-lt", "T2", 1004), ("screw-small", "T1", 1000))
+RUNS = (("usb", "T1", 1000), ("peg-ht", "T2", 3006), ("screw-small", "T1", 4000))
 """(process, training position, seed) of the recorded runs."""
 
 TOLERANCE_S = 0.05
@@ -80,7 +81,7 @@ def test_every_label_within_50_ms_of_the_true_end(labelled: dict[str, RunLabels]
             assert abs(b.label_s - b.true_end_s) <= TOLERANCE_S, (name, b.kind, b.error_s)
             assert b.channels == CHANNELS[b.kind]
     # the peg landed in the chamfer: its search found the goal met when it became active
-    find_hole = next(b for b in labelled["peg-lt"].bos if b.kind == "find_hole")
+    find_hole = next(b for b in labelled["peg-ht"].bos if b.kind == "find_hole")
     assert find_hole.method == "on_arrival" and find_hole.label_s == find_hole.segment_start_s
     assert all(b.method == "change_point" for b in labelled["usb"].bos)
 

@@ -334,8 +334,9 @@ def test_hard_negatives_are_pressed_and_still_or_at_the_edge(runs: list[Labelled
     pqm[seg.current : seg.label, 12:15] = 2.0  # pressed
     still_run = _with(run, pqm=pqm)
     still, edge = hard_negatives(still_run, seg, 0.1, 1e-3)
-    # still: the 100 ms mean speed is below 1 mm/s only where (nearly) all the span stood still
-    assert len(still) > 40 and np.all((still >= seg.current + 100) & (still < seg.current + 170))
+    # still: the 100 ms mean speed is below 2 mm/s only where (nearly) all the span stood still
+    # (at most 11 of its 100 samples moving at 17 mm/s)
+    assert len(still) > 40 and np.all((still >= seg.current + 98) & (still < seg.current + 172))
     assert len(edge) == 100 and np.all((edge >= seg.label - 100) & (edge < seg.label))
     counts: dict[str, int] = {}
     draw_windows([still_run], "establish_contact", np.random.default_rng(1), Sampling(0, 0, 20, 0.1), counts)
@@ -348,9 +349,10 @@ def test_segment_done_on_arrival_gives_positives_only(runs: list[LabelledRun]) -
     arrived = type(seg)(**{**seg.__dict__, "label": seg.start, "on_arrival": True})
     counts: dict[str, int] = {}
     rng = np.random.default_rng(2)
-    _, y = draw_windows(
-        [_with(run, segments=(arrived,))], "establish_contact", rng, Sampling(8, 8, 8), counts
-    )
+    pqm = run.pqm.copy()
+    pqm[:, 27] = -0.003  # the tip 3 mm below the believed goal: in the mouth
+    deep = _with(run, pqm=pqm, segments=(arrived,))
+    _, y = draw_windows([deep], "establish_contact", rng, Sampling(8, 8, 8), counts)
     assert len(y) == 16 and np.all(y == 1) and counts["positive_on_arrival"] == 16
 
 
@@ -435,8 +437,12 @@ def test_detector_metrics_count_early_fires_and_misses(runs: list[LabelledRun]) 
             return torch.full((windows.shape[0],), self.value)
 
     always = detector_metrics(Constant(0.99), runs, "establish_contact")
-    assert always["early"] == always["fired"] == len(runs) and always["misses"] == 0
+    assert always["before_true_end"] == always["fired"] == len(runs) and always["misses"] == 0
     assert always["delay_median_s"] < 0
+    # early: a premature transition by the referee's rule, the true end more than 0.25 s later
+    delays = [row["delay_s"] for row in always["segments"]]
+    assert always["early"] == sum(d < -0.25 for d in delays) and 0 < always["early"] < len(runs)
+    assert always["earliest_s"] == min(delays)
     never = detector_metrics(Constant(0.01), runs, "establish_contact")
     assert never["misses"] == len(runs) and never["delay_median_s"] is None
 
