@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+from procs import alive, children
 
 from blendctl.experiments.campaign import CampaignSpec, plan, run_campaign
 from blendctl.experiments.report import build_report, collect, wilson
@@ -87,27 +88,6 @@ def test_rerun_of_a_finished_campaign_runs_nothing(reference: Path, tmp_path: Pa
     assert _outcomes(copy) == before
 
 
-def _children(pid: int) -> list[int]:
-    """Direct children of ``pid`` (Linux /proc)."""
-    kids = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            kids.append(int(stat.parent.name))
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_interrupted_campaign_run_again_gives_the_same_counts(
     reference: Path, tmp_path: Path, sig: signal.Signals
@@ -119,7 +99,7 @@ def test_interrupted_campaign_run_again_gives_the_same_counts(
     while len(list((out / "runs").glob("*/*.json"))) < 2:
         assert proc.poll() is None, proc.communicate()[1][-2000:]
         assert time.monotonic() < deadline, "the campaign made no progress"
-        workers = _children(proc.pid) or workers
+        workers = children(proc.pid) or workers
         time.sleep(0.1)
     proc.send_signal(sig)
     _, stderr = proc.communicate(timeout=120)
@@ -132,9 +112,9 @@ def test_interrupted_campaign_run_again_gives_the_same_counts(
     assert 2 <= kept < N_RUNS, "the signal should land mid-campaign"
     # the workers do not outlive their campaign (a killed parent's orphans stop themselves)
     end = time.monotonic() + 15
-    while any(_alive(p) for p in workers) and time.monotonic() < end:
+    while any(alive(p) for p in workers) and time.monotonic() < end:
         time.sleep(0.2)
-    assert not [p for p in workers if _alive(p)]
+    assert not [p for p in workers if alive(p)]
 
     again = subprocess.run(_cli(out), capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-2000:]

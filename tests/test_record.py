@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from procs import alive, children
 
 from blendctl.experiments.campaign import EVALUATION_SEEDS, TUNING_SEEDS
 from blendctl.experiments.record import (
@@ -257,27 +258,6 @@ def test_a_variant_that_keeps_failing_gives_up_and_the_others_finish(tmp_path: P
     assert [p.name for p in (out / "touch").glob("*.mcap")] == [f"T1-s{SEED_BLOCKS['touch']}.mcap"]
 
 
-def _children(pid: int) -> list[int]:
-    """Direct children of ``pid`` (Linux /proc)."""
-    kids = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == pid:
-            kids.append(int(stat.parent.name))
-    return kids
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def test_record_killed_mid_way_and_run_again_counts_nothing_twice(
     reference: Path, tight: Path, tmp_path: Path
 ) -> None:
@@ -291,7 +271,7 @@ def test_record_killed_mid_way_and_run_again_counts_nothing_twice(
     while not (list(folder.glob("*.mcap")) or list(folder.glob("failed/*.mcap"))):
         assert proc.poll() is None, proc.communicate()[1][-2000:]
         assert time.monotonic() < deadline, "the record made no progress"
-        workers = _children(proc.pid) or workers
+        workers = children(proc.pid) or workers
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=120)
@@ -301,9 +281,9 @@ def test_record_killed_mid_way_and_run_again_counts_nothing_twice(
     total = RUNS + len(_folder(reference).notes)
     assert 1 <= decided < total, "the kill should land mid-record"
     end = time.monotonic() + 15  # the workers do not outlive their record
-    while any(_alive(p) for p in workers) and time.monotonic() < end:
+    while any(alive(p) for p in workers) and time.monotonic() < end:
         time.sleep(0.2)
-    assert not [p for p in workers if _alive(p)]
+    assert not [p for p in workers if alive(p)]
     (folder / ".partial" / "T1-s1.mcap.99.tmp").write_bytes(b"half a file")  # as a kill mid-write leaves
 
     again = subprocess.run(_record_cmd(tight, out, 2), capture_output=True, text=True, timeout=600, env=ENV)
