@@ -79,7 +79,6 @@ from blendctl.memory.dataset import (
 from blendctl.memory.detector import first_fire
 from blendctl.memory.model import (
     MODEL_NAMES,
-    WINDOW,
     BiLSTMDetector,
     code_version,
     n_parameters,
@@ -213,6 +212,7 @@ class JobResult:
     name: str
     history: list[dict[str, Any]]
     checkpoints: list[dict[str, np.ndarray]]
+    """Per epoch, the weights (the final job only)."""
     window_counts: dict[str, int]
     val_window_counts: dict[str, int]
     online: list[dict[str, Any] | None]
@@ -372,7 +372,8 @@ def _run_job(job: Job) -> JobResult:
             opt.step()
             total += loss.item() * len(idx)
         model.eval()
-        checkpoints.append({k: v.detach().clone().numpy() for k, v in model.state_dict().items()})
+        if job.name == FINAL:  # the folds' weights are only ever measured, never shipped
+            checkpoints.append({k: v.detach().clone().numpy() for k, v in model.state_dict().items()})
         evaluate = bool(val_runs) and epoch in evals
         val_loss = _bce(model, x_val, y_val) if evaluate and len(x_val) else None
         metrics = detector_metrics(model, val_runs, job.model) if evaluate else None
@@ -542,7 +543,7 @@ def _assemble(
 ) -> TrainResult:
     folds = [results[j.name] for j in jobs if j.name != FINAL]
     final = results[FINAL]
-    epochs_done = min(len(r.checkpoints) for r in results.values())
+    epochs_done = min(len(r.history) for r in results.values())
     epoch, pooled = choose_epoch(folds, cfg.min_epochs)
     model = BiLSTMDetector(transform=cfg.transform)
     model.load_state_dict({k: torch.from_numpy(v) for k, v in final.checkpoints[epoch - 1].items()})
@@ -818,6 +819,3 @@ def train_models(
     train_many(todo, runs, config, progress, on_model=save)
     order = {m: i for i, m in enumerate(todo)}
     return sorted(written, key=lambda w: order[w[1]["model"]])
-
-
-__all__ = ["WINDOW", "TrainConfig", "TrainResult", "detector_metrics", "train_model", "train_models"]
