@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from blendctl.control.pqm import PQM_NAMES
 from blendctl.errors import BlendctlError, LogError, RecipeError
 from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
@@ -415,6 +416,12 @@ def select_runs(
 # --- windows ---------------------------------------------------------------------------------
 
 
+_COLUMN = {name: i for i, name in enumerate(PQM_NAMES)}
+_VELOCITY = slice(_COLUMN["xd_vx"], _COLUMN["xd_vz"] + 1)
+_FORCE = slice(_COLUMN["fext_fx"], _COLUMN["fext_fz"] + 1)
+_DIST = slice(_COLUMN["dist_x"], _COLUMN["dist_z"] + 1)
+_DIST_Z, _DIST_NORM, _E_PE = _COLUMN["dist_z"], _COLUMN["dist_norm"], _COLUMN["e_pe"]
+
 STILL_SPEED_M_S = 0.002
 """A tool slower than this [m/s] over :data:`STILL_SPAN_S` is still: the searches drive the
 reference at 5 mm/s, and a tool pressed on the flat stick-slips behind it at 0.5-2 mm/s (the
@@ -427,6 +434,7 @@ PRESSED_N = 0.5
 """|f_ext| above this [N] is pressing (five times the force sensing's noise)."""
 
 WINDOW_KINDS = ("positive", "positive_on_arrival", "negative", "hard_negative_still", "hard_negative_edge")
+"""What each drawn window is, as counted in the sidecars."""
 
 SHALLOW_ARRIVAL = "left_out_on_arrival_shallow"
 """Count key of the segments done on arrival too shallow to teach (see the module docstring)."""
@@ -438,11 +446,8 @@ def teaches(run: LabelledRun, seg: Segment) -> bool:
     height tolerance (``run.goal_uncertainty_m[1]``)."""
     if not seg.on_arrival:
         return True
-    depth_m = -float(run.pqm[seg.current, 27])  # x~_dist z: tip below the believed goal
+    depth_m = -float(run.pqm[seg.current, _DIST_Z])  # tip below the believed goal
     return depth_m > 2.0 * run.goal_uncertainty_m[1]
-
-
-"""What each drawn window is, as counted in the sidecars."""
 
 
 @dataclass(frozen=True)
@@ -476,12 +481,12 @@ def hard_negatives(
     if hi < lo:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     span = max(1, round(STILL_SPAN_S / dt_s))
-    speed = np.linalg.norm(run.pqm[:, 6:9].astype(np.float64), axis=1)
+    speed = np.linalg.norm(run.pqm[:, _VELOCITY].astype(np.float64), axis=1)
     c = np.concatenate(([0.0], np.cumsum(speed)))
     ends = np.arange(lo, hi + 1)
     first = np.maximum(ends - span + 1, 0)
     mean_speed = (c[ends + 1] - c[first]) / (ends + 1 - first)
-    pressed = np.linalg.norm(run.pqm[ends, 12:15].astype(np.float64), axis=1) > PRESSED_N
+    pressed = np.linalg.norm(run.pqm[ends, _FORCE].astype(np.float64), axis=1) > PRESSED_N
     edge = ends >= seg.label - round(near_s / dt_s)
     still = (mean_speed < STILL_SPEED_M_S) & pressed & ~edge
     return ends[still], ends[edge]
@@ -530,14 +535,14 @@ def augment_goal(
     angle = rng.uniform(0.0, 2 * np.pi, n)
     shift = np.stack((radius * np.cos(angle), radius * np.sin(angle), rng.uniform(-height, height, n)), 1)
     out = windows.copy()
-    dist = out[..., 25:28].astype(np.float64)
+    dist = out[..., _DIST].astype(np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        m_g = np.where(np.abs(dist[..., 2]) > 1e-6, out[..., 30] / dist[..., 2], np.nan)
+        m_g = np.where(np.abs(dist[..., 2]) > 1e-6, out[..., _E_PE] / dist[..., 2], np.nan)
     m_g = np.nanmedian(m_g, axis=1, keepdims=True)  # tool mass x g of each window [N]
     dist += shift[:, None, :]
-    out[..., 25:28] = dist
-    out[..., 28] = np.linalg.norm(dist, axis=-1)
-    out[..., 30] = np.nan_to_num(m_g) * dist[..., 2]
+    out[..., _DIST] = dist
+    out[..., _DIST_NORM] = np.linalg.norm(dist, axis=-1)
+    out[..., _E_PE] = np.nan_to_num(m_g) * dist[..., 2]
     return out
 
 
