@@ -15,17 +15,19 @@ warm-up calls, the paths interleaved so that other load hits all alike; ``python
 blendctl.memory.detector --bench``), all paths giving the same output:
 
     eager, torch.no_grad                   3.59 ms
-    eager, torch.inference_mode            3.49 ms   <- chosen
-    TorchScript trace + freeze             3.49 ms
+    eager, torch.inference_mode            3.49 ms
+    TorchScript trace + freeze             3.49 ms   <- chosen (see below)
     eager, inference_mode, 2 threads       4.51 ms   (slower; far worse when the other core is busy)
     ONNX Runtime 1.32, 1 thread            2.70 ms   (torch eager 3.78 ms in the same interleaved run)
 
-The single-thread torch paths are within noise of each other: the cost is the LSTM kernels, not
-Python dispatch, so TorchScript buys nothing and the plain eager model under
-``inference_mode`` is kept. ONNX Runtime is about 28 % faster with the same output, but it
-would add a dependency (onnxruntime, and an export through the deprecated TorchScript-based
-``torch.onnx`` exporter at every load); not taken here. At the default detector rate (every 10
-steps) a call costs about 0.35 ms per control step.
+The single-thread torch paths are within noise of each other when called alone: the cost is the
+LSTM kernels. In the loop, though, the call runs on a worker thread beside the control loop,
+and there every return from torch to Python takes the GIL back from the loop; the eager
+model's dozen Python-level steps then made the loop wait (usb at 50 Hz: 3.1x real time, 6.0x
+with the TorchScript call; ``blendctl.switching.learned``). So the LSTM part runs as one traced
+and frozen TorchScript call (the same output, bit for bit) and the input transform runs in the
+loop's own thread (:meth:`Detector.features`). ONNX Runtime is about 28 % faster with the same
+output, but it would add a dependency; not taken here (issue 16 weighs the runtimes).
 """
 
 from __future__ import annotations
@@ -41,8 +43,8 @@ import torch
 from blendctl.errors import ModelError
 from blendctl.memory.model import INPUT_SIZE, WINDOW, BiLSTMDetector, load_model
 
-BACKEND = "inference_mode"
-"""Chosen inference path (see the module docstring): eager under ``torch.inference_mode``."""
+BACKEND = "torchscript_trace_freeze"
+"""Chosen inference path of the LSTM (see the module docstring): one frozen TorchScript call."""
 
 
 def first_fire(outputs: np.ndarray, threshold: float, k: int) -> int | None:
