@@ -137,3 +137,30 @@ class MomentumObserver:
             self.dt,
             first,
         )
+
+
+class ForceTare:
+    """Zeroes the f_ext estimate: its mean over a still window at the start of the run is its bias.
+
+    Like a force-torque sensor's tare: the observer's estimate carries a bias (the nominal
+    tool's model against the true one, sensor offsets). Over ``[from_s, to_s)`` the estimate is
+    averaged; from the first step after the window the mean is subtracted, fixed from then on.
+
+    Args:
+        window_s: (from, to) of the averaging window [s] (``simulation.tare_window_s``).
+    """
+
+    def __init__(self, window_s: tuple[float, float]) -> None:
+        self._from_s, self._to_s = window_s
+        self._sum = np.zeros(6)
+        self._n = 0
+        self.bias = np.zeros(6)
+        """The bias subtracted from f_ext (6,) [N, Nm]; zero until the window ends."""
+
+    def update(self, t_s: float, wrench_ext: F64) -> None:
+        """Take this step's f_ext estimate (6,) [N, Nm] (already tared with the current bias)."""
+        if self._from_s <= t_s < self._to_s:
+            self._sum += wrench_ext
+            self._n += 1
+        elif t_s >= self._to_s and self._n:
+            self.bias, self._n = self._sum / self._n, 0  # fixed from here on

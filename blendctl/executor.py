@@ -29,7 +29,7 @@ import math
 import signal
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -38,28 +38,31 @@ import numpy as np
 
 from blendctl import code_version
 from blendctl import recipe as rc
-from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
-from blendctl.control.bos import BOContext, reference
 from blendctl.control.poses import orientation_error, quat_to_matrix
-from blendctl.control.pqm import N_PQM, ROT_TOOL_DOWN, pqm_vector
+from blendctl.control.pqm import ROT_TOOL_DOWN, pqm_vector
 from blendctl.control.tank import controller_power, tank_step, valve
-from blendctl.control.ufic import Reference, UficGains, joint_torques, ufic
-from blendctl.dynamics import MomentumObserver, PandaDynamics
+from blendctl.control.ufic import Reference, joint_torques
+from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
 from blendctl.referee import Referee, RunEnded
 from blendctl.runlog import RunLogWriter
+from blendctl.sequencer import BOSequencer, Command, Event
 from blendctl.sim.fixtures.base import FixturePose
 from blendctl.sim.robot import TORQUE_LIMITS_NM, panda_urdf_with_tool
 from blendctl.sim.scene import World, build_world
 from blendctl.sim.tools import TOOLS
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64, RobotState
-from blendctl.switching import SwitchingPolicy, SwitchInput, make_policy
+from blendctl.step_record import StepRecord, step_fields
+from blendctl.switching import SwitchingPolicy, make_policy
 from blendctl.trial import TrialSetup
+from blendctl.vocabulary import EventKind, Outcome
 
-__all__ = ["TrialResult", "TrialSetup", "build_trial_world", "code_version", "log_fields", "run_trial"]
+__all__ = ["Proprioception", "TrialResult", "TrialSetup", "build_trial_world", "code_version", "run_trial"]
 
 Progress = Callable[[float, str], None]
 PolicyFactory = Callable[[GroundTruth], SwitchingPolicy]
+TORQUE_LIMITS = np.asarray(TORQUE_LIMITS_NM)
+"""Joint torque limits of the Panda (7,) [Nm]."""
 
 
 @dataclass(frozen=True)
@@ -86,18 +89,6 @@ class TrialResult:
     def to_json(self) -> dict[str, object]:
         """JSON-ready dict."""
         return asdict(self)
-
-
-def _gains(g: rc.Gains) -> UficGains:
-    return UficGains(
-        stiffness=np.asarray(g.stiffness, dtype=float),
-        damping=None if g.damping == "critical" else np.asarray(g.damping, dtype=float),
-        damping_ratio=g.damping_ratio,
-        min_damping=np.asarray(g.min_damping, dtype=float),
-        force_p=g.force_p,
-        force_i=g.force_i,
-        integral_limit=g.force_integral_limit,
-    )
 
 
 class SensorNoise:
@@ -157,75 +148,6 @@ class _InterruptLatch:
     def __exit__(self, *exc: object) -> None:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)  # type: ignore[arg-type]
-
-
-def log_fields(n_bos: int) -> dict[str, int]:
-    """Per-step record layout of the MCAP log (all float32)."""
-    return {
-        "pqm": N_PQM,  # s_t of (7)
-        "wrench_cmd": 6,  # f'_ctrl of (20)
-        "wrench_applied": 6,  # rho f'_ctrl of (27)
-        "wrench_ext_est": 6,  # f_ext estimate (on the robot)
-        "wrench_true": 6,  # simulator contact wrench on the tool (on the robot)
-        "weights": n_bos,  # w_BO of (16)-(19)
-        "active_bo": 1,  # index of the current BO; n_bos during the post-roll hold
-        "detector": 2,  # detector output y_hat and its moving average (NaN without a detector)
-        "tank": 2,  # E_tank [J], valve rho
-        "q": 7,  # measured joint positions [rad]
-        "dq": 7,  # measured joint velocities [rad/s]
-        "tau": 7,  # applied joint torque, after clipping [Nm]
-        "ref_pose": 6,  # x_d of the current BO: position [m], rotation vector from tool-down [rad]
-        "wrench_target": 6,  # f_d, blended like f'_ctrl (zero in the post-roll hold) [N, Nm]
-    }
-
-
-@dataclass
-class _Slot:
-    """Run-time state of one BO of the sequence."""
-
-    bo: rc.BO
-    gains: UficGains
-    start_t: float = -1.0
-    ctx: BOContext | None = None
-    force_integral: F64 = field(default_factory=lambda: np.zeros(6))
-
-    def start(self, t_s: float, ctx: BOContext) -> None:
-        """The BO begins (becomes current, or the target of a blend)."""
-        self.start_t, self.ctx = t_s, ctx
-
-    def control(self, t_s: float, state: RobotState, dt_s: float) -> tuple[F64, Reference]:
-        """This BO's UFIC wrench f_ctrl,BO of (3) at ``t_s`` and the reference it tracks."""
-        assert self.ctx is not None  # invariant: start() ran first
-        ref = reference(self.bo, t_s - self.start_t, self.ctx)
-        out = ufic(state, ref, self.gains, self.force_integral, dt_s)
-        self.force_integral = out.force_integral
-        return out.wrench, ref
-
-
-class _Hold:
-    """The post-roll: hold the pose the tool has when the last BO ends; no force target, no motion.
-
-    Pure impedance (K_C from ``simulation.hold_stiffness``, critically damped, K_p = K_i = 0)
-    around a fixed x_d, so a finished process stops working: a screw that is short stays short.
-    """
-
-    def __init__(self, stiffness: F64, state: RobotState) -> None:
-        self.gains = UficGains(
-            stiffness=stiffness,
-            damping=None,
-            damping_ratio=1.0,
-            min_damping=np.zeros(6),
-            force_p=0.0,
-            force_i=0.0,
-            integral_limit=1.0,
-        )
-        zero = np.zeros(6)
-        self.ref = Reference(state.position.copy(), state.rotation.copy(), zero, zero, zero)
-        self._integral = np.zeros(6)
-
-    def control(self, state: RobotState, dt_s: float) -> F64:
-        """f_imp of (4) around the held pose (6,) [N, Nm]."""
-        return ufic(state, self.ref, self.gains, self._integral, dt_s).wrench
 
 
 def _ref_pose(ref: Reference) -> F64:
@@ -305,6 +227,210 @@ def build_trial_world(
     return believed, true_pose, world
 
 
+class Proprioception:
+    """What a real Panda senses each step: noisy encoders and torque sensors, and f_ext from them.
+
+    f_ext is the momentum observer's estimate mapped to the tool tip, plus the wrench sensor
+    noise, minus the tare bias (:class:`~blendctl.dynamics.ForceTare`).
+    """
+
+    def __init__(self, sim: rc.Simulation, dyn: PandaDynamics, seed: int) -> None:
+        self.dyn = dyn
+        self.noise = SensorNoise(sim.noise, np.random.default_rng([seed, 1]))
+        self.observer = MomentumObserver(sim.observer_gain_1_s, sim.dt_s)
+        self.tare = ForceTare(sim.tare_window_s)
+
+    def sense(self, t_s: float, data: mujoco.MjData, tau_applied: F64) -> RobotState:
+        """The robot's snapshot at ``t_s``; ``tau_applied`` is the torque of the last step (7,) [Nm]."""
+        noise_q, noise_dq, noise_tau, wrench_noise = self.noise.next()
+        q = data.qpos[:7] + noise_q
+        dq = data.qvel[:7] + noise_dq
+        tau_measured = tau_applied + noise_tau
+        terms = self.dyn.compute(q, dq)  # pinocchio terms of (1), nominal tool
+        tau_ext = self.observer.update(terms[0], terms[2], terms[3], dq, tau_measured)
+        state = self.dyn.snapshot(t_s, q, dq, tau_measured, terms, tau_ext, wrench_noise - self.tare.bias)
+        self.tare.update(t_s, state.wrench_ext)
+        return state
+
+
+class _Tank:
+    """The energy tank of the loop (25)-(27): its level, its valve, and the lowest level reached."""
+
+    def __init__(self, cfg: rc.Tank) -> None:
+        self.cap_j = cfg.cap_j
+        self.energy_j = self.min_j = cfg.initial_j
+        self.valve = valve(self.energy_j)  # (26); from here on the valve comes with each tank step
+
+    def gate(self, wrench: F64) -> F64:
+        """rho f'_ctrl of (27) (6,); an empty tank stops the run (the valve is closed).
+
+        Raises:
+            RunEnded: The tank is empty.
+        """
+        if self.valve == 0.0:
+            raise RunEnded(False, "tank_empty", "energy tank empty: valve closed, safety stop")
+        return self.valve * wrench
+
+    def charge(self, power_w: float, dt_s: float) -> None:
+        """One tank step (25)-(26) with the power of the torques applied [W]."""
+        tank = tank_step(self.energy_j, power_w, dt_s, self.cap_j)
+        self.energy_j, self.valve = tank.energy_j, tank.valve
+        self.min_j = min(self.min_j, self.energy_j)
+
+
+@dataclass
+class _Trial:
+    """One trial, built: the true world, the judge beside it, and the controller's parts."""
+
+    recipe: rc.Recipe
+    position: str
+    method: str
+    seed: int
+    world: World
+    believed: FixturePose
+    true_pose: FixturePose
+    setup: TrialSetup
+    truth: GroundTruth
+    referee: Referee
+    policy: SwitchingPolicy
+    sensors: Proprioception
+    sequencer: BOSequencer
+    goal_position: F64
+    tool_mass_kg: float
+    q_posture: F64
+    n_steps: int
+
+    @classmethod
+    def build(
+        cls,
+        recipe: rc.Recipe,
+        position: str,
+        method: str,
+        seed: int,
+        policy_factory: PolicyFactory | None,
+        models_dir: Path | None,
+    ) -> _Trial:
+        sim = recipe.simulation
+        pose = recipe.positions.get(position)
+        setup = TrialSetup.draw(recipe, seed)
+        # what the controller believes: the recipe's pose and the nominal tool
+        goal_position = np.asarray(pose.xyz_m, dtype=float)
+        goal_rotation = quat_to_matrix(pose.quaternion_wxyz())
+        tool_model = TOOLS[recipe.tool]
+        dyn = PandaDynamics(panda_urdf_with_tool(tool_model))
+        # what the simulator builds: the trial's true world
+        believed, true_pose, world = build_trial_world(recipe, position, setup)
+        truth = GroundTruth(world)
+        referee = Referee(truth, list(recipe.bos), sim.max_contact_force_n)
+        factory = policy_factory or (lambda port: make_policy(method, port, seed, recipe, models_dir))
+        policy = factory(truth)
+        q_posture = np.asarray(setup.q_start)
+        world.data.qpos[:7] = q_posture
+        mujoco.mj_forward(world.model, world.data)
+        sequencer = BOSequencer(
+            recipe.bos,
+            recipe.blending,
+            policy,
+            goal_position,
+            goal_rotation,
+            np.asarray(sim.hold_stiffness, dtype=float),
+            sim.post_roll_s,
+            sim.dt_s,
+        )
+        longest_s = sum(bo.timeout_s for bo in recipe.bos) + recipe.blending.duration_s * len(recipe.bos)
+        return cls(
+            recipe=recipe,
+            position=position,
+            method=method,
+            seed=seed,
+            world=world,
+            believed=believed,
+            true_pose=true_pose,
+            setup=setup,
+            truth=truth,
+            referee=referee,
+            policy=policy,
+            sensors=Proprioception(sim, dyn, seed),
+            sequencer=sequencer,
+            goal_position=goal_position,
+            tool_mass_kg=tool_model.mass_kg,
+            q_posture=q_posture,
+            n_steps=math.ceil((longest_s + sim.post_roll_s) / sim.dt_s) + 1,
+        )
+
+    def metadata(self, recipe_text: str, extra: Mapping[str, str] | None) -> dict[str, str]:
+        """The log's metadata: the trial's own entries, then ``extra`` (which may not replace them)."""
+        meta = _metadata(
+            self.recipe,
+            recipe_text,
+            self.position,
+            self.method,
+            self.seed,
+            self.believed,
+            self.true_pose,
+            self.setup,
+        )
+        for key, value in (extra or {}).items():
+            if key in meta:
+                raise ValueError(f"extra_metadata may not replace the trial's own entry {key!r}")
+            meta[key] = value
+        return meta
+
+    def torques(self, state: RobotState, wrench_applied: F64) -> F64:
+        """tau of (6): J^T of the gated wrench, gravity, null-space posture, clipped (7,) [Nm].
+
+        Raises:
+            RunEnded: The torques are not finite (a controller fault).
+        """
+        sim = self.recipe.simulation
+        tau = joint_torques(
+            state, wrench_applied, self.q_posture, sim.nullspace_stiffness_nm_rad, TORQUE_LIMITS
+        )
+        if not math.isfinite(float(tau.sum())):
+            raise RunEnded(False, "controller_fault", "NaN in the commanded torques")
+        return tau
+
+    def step_physics(self, tau: F64) -> None:
+        """Apply ``tau`` (7,) [Nm] and advance MuJoCo one step."""
+        model, data = self.world.model, self.world.data
+        data.ctrl[:7] = tau
+        self.world.fixture.before_step(model, data)
+        mujoco.mj_step(model, data)
+
+    def finish(
+        self, end: RunEnded, log: RunLogWriter, t_s: float, tank: _Tank, loop_wall_s: float
+    ) -> TrialResult:
+        """Close the log with the run's outcome and return the trial's result."""
+        log.close(
+            Outcome.SUCCESS if end.success else Outcome.FAILURE,
+            end.reason,
+            detail=end.detail,
+            duration_s=t_s,
+            tank_min_j=float(tank.min_j),
+            loop_wall_s=loop_wall_s,
+        )
+        seq = self.sequencer
+        marks = seq.tank_marks_j
+        return TrialResult(
+            process=self.recipe.name,
+            position=self.position,
+            method=self.method,
+            seed=self.seed,
+            success=end.success,
+            reason=end.reason,
+            detail=end.detail,
+            duration_s=t_s,
+            completion_time_s=seq.finished_at_s if end.success else None,
+            tank_min_j=float(tank.min_j),
+            log=str(log.path),
+            bo_end_times_s=seq.bo_end_times_s,
+            bo_tank_change_j=[
+                float(b - a) for a, b in zip(marks[: seq.n_bos], [*marks[1:], tank.energy_j], strict=False)
+            ],
+            loop_wall_s=loop_wall_s,
+        )
+
+
 def run_trial(
     recipe: rc.Recipe,
     recipe_text: str,
@@ -320,247 +446,103 @@ def run_trial(
     """Run one trial of ``recipe`` at ``position`` and log it to ``log_path``.
 
     Args:
-        recipe: Validated recipe.
-        recipe_text: Its YAML text (stored in the log's metadata).
+        recipe, recipe_text: Validated recipe and its YAML text (stored in the log's metadata).
         position: A, B or a training position of the recipe.
-        method: Switching method name (learned, oracle, baseline, delayed_oracle).
-        seed: Seed of all per-trial randomness (non-negative).
+        method, seed: Switching method (:class:`~blendctl.vocabulary.Method`); seed (>= 0) of
+            all per-trial randomness.
         log_path: MCAP file to write.
         progress: Called about every 0.1 simulated seconds with (t_s, current BO label).
         policy_factory: Builds the policy from the truth port (default: ``make_policy(method, .)``).
         models_dir: Learned switching's models (default: the shipped ``models/``).
-        extra_metadata: More string entries for the log's metadata (a campaign's id and its
-            recipe overrides); they may not replace the trial's own entries.
+        extra_metadata: More log metadata (a campaign's id, its overrides); never replacing the trial's.
 
     Raises:
-        ModelError: The trial's world cannot be built (e.g. the fixture would be below the table),
-            or a learned model is missing or does not fit.
+        ModelError: The world cannot be built (a fixture below the table) or a learned model is missing.
     """
-    sim = recipe.simulation
-    dt = sim.dt_s
-    pose = recipe.positions.get(position)
-    setup = TrialSetup.draw(recipe, seed)
-    # --- what the controller believes: the recipe's pose and the nominal tool -----------------
-    goal_position = np.asarray(pose.xyz_m, dtype=float)
-    goal_rotation = quat_to_matrix(pose.quaternion_wxyz())
-    tool_model = TOOLS[recipe.tool]
-    dyn = PandaDynamics(panda_urdf_with_tool(tool_model))
-    # --- what the simulator builds: the trial's true world --------------------------------------
-    believed, true_pose, world = build_trial_world(recipe, position, setup)
-    model, data, fixture = world.model, world.data, world.fixture
-    truth = GroundTruth(world)
-    referee = Referee(truth, list(recipe.bos), sim.max_contact_force_n)
-    policy = (policy_factory or (lambda port: make_policy(method, port, seed, recipe, models_dir)))(truth)
-
-    observer = MomentumObserver(sim.observer_gain_1_s, dt)
-    tare_from, tare_to = sim.tare_window_s
-    tare_sum, tare_n, wrench_bias = np.zeros(6), 0, np.zeros(6)
-    noise = SensorNoise(sim.noise, np.random.default_rng([seed, 1]))
-    torque_limits = np.asarray(TORQUE_LIMITS_NM)
-    hold_stiffness = np.asarray(sim.hold_stiffness, dtype=float)
-    q_posture = np.asarray(setup.q_start)
-    data.qpos[:7] = q_posture
-    mujoco.mj_forward(model, data)
-
-    slots = [_Slot(bo, _gains(bo.gains)) for bo in recipe.bos]
-    n_bos = len(slots)
-    fields = log_fields(n_bos)
-    metadata = _metadata(recipe, recipe_text, position, method, seed, believed, true_pose, setup)
-    for key, value in (extra_metadata or {}).items():
-        if key in metadata:
-            raise ValueError(f"extra_metadata may not replace the trial's own entry {key!r}")
-        metadata[key] = value
-    blend = recipe.blending
-    wrenches = np.zeros((n_bos, 6))
-    targets = np.zeros((n_bos, 6))  # f_d of each active BO
-    one_hot = np.eye(n_bos)
-    no_weights = np.zeros(n_bos)
-    energy = tank_min = recipe.tank.initial_j
-    rho = valve(energy)  # (26); from here on the valve comes with each tank step
-    tau_applied = np.zeros(7)
-    current = 0
-    blend_start: float | None = None
-    hold: _Hold | None = None  # the post-roll hold, from when the last BO ended
-    finished_at: float | None = None
-    bo_end_times: list[float] = []
-    tank_marks = [energy]  # tank level each time a new BO became current
-    n_steps = (
-        math.ceil((sum(s.bo.timeout_s for s in slots) + blend.duration_s * n_bos + sim.post_roll_s) / dt) + 1
-    )
-    t = 0.0
-
+    trial = _Trial.build(recipe, position, method, seed, policy_factory, models_dir)
+    metadata = trial.metadata(recipe_text, extra_metadata)
+    seq, referee, policy, tank = trial.sequencer, trial.referee, trial.policy, _Tank(recipe.tank)
+    dt, tau_applied, t = recipe.simulation.dt_s, np.zeros(7), 0.0
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    with _InterruptLatch() as interrupt, RunLogWriter(log_path, metadata, fields) as log:
+    with _InterruptLatch() as interrupt, RunLogWriter(log_path, metadata, step_fields(seq.n_bos)) as log:
         loop_start = time.perf_counter()
         try:
-            for k in range(n_steps):
+            for k in range(trial.n_steps):
                 if interrupt.requested:
                     raise KeyboardInterrupt
                 t = k * dt
-                # --- sense: proprioception only, with encoder and torque-sensor noise ------------
-                noise_q, noise_dq, noise_tau, wrench_noise = noise.next()
-                q = data.qpos[:7] + noise_q
-                dq = data.qvel[:7] + noise_dq
-                tau_measured = tau_applied + noise_tau
-                # --- pinocchio terms of (1) (nominal tool) and the torque-based f_ext estimate ---
-                terms = dyn.compute(q, dq)
-                tau_ext = observer.update(terms[0], terms[2], terms[3], dq, tau_measured)
-                # f_ext = Jbar^T tau_ext + noise - tare bias (the bias is zero until the window ends)
-                state = dyn.snapshot(t, q, dq, tau_measured, terms, tau_ext, wrench_noise - wrench_bias)
-                if tare_from <= t < tare_to:
-                    tare_sum += state.wrench_ext
-                    tare_n += 1
-                elif t >= tare_to and tare_n:
-                    wrench_bias, tare_n = tare_sum / tare_n, 0  # fixed from here on
-                # --- ground truth: for the referee and the oracle only ---------------------------
-                truth.update()
-                active = (current, current + 1) if blend_start is not None else (current,)
-                for idx in referee.new_true_ends(active, t):  # the log keeps the truth too
-                    log.event(t, "true_end", index=idx, bo=slots[idx].bo.label)
+                # --- sense: proprioception only (encoders, torque sensors, observer f_ext) ----
+                state = trial.sensors.sense(t, trial.world.data, tau_applied)
+                # --- ground truth: for the referee and the oracle only -----------------------
+                trial.truth.update()
+                for idx in referee.new_true_ends(seq.active, t):  # the log keeps the truth too
+                    log.event(t, EventKind.TRUE_END, index=idx, bo=seq.slots[idx].bo.label)
                 referee.check(t)
-                # --- PQMs (7)-(9) ---------------------------------------------------------------
-                pqm = pqm_vector(state, goal_position, tool_model.mass_kg)
+                # --- PQMs (7)-(9): the detector's input history -------------------------------
+                pqm = pqm_vector(state, trial.goal_position, trial.tool_mass_kg)
                 if not math.isfinite(float(pqm.sum())):  # pose, twist, f_ext and tau_j derive from q, q_dot
                     raise RunEnded(False, "controller_fault", "NaN in the robot state")
-                policy.observe(pqm)  # the detector's input history
-                # --- BO bookkeeping: start, timeout, end of the post-roll ---------------------------
-                slot = slots[current]
-                if slot.ctx is None:
-                    slot.start(t, BOContext(state.position, state.rotation, goal_position, goal_rotation))
-                    policy.bo_started(current, slot.bo)
-                    log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
-                if finished_at is not None:
-                    if t - finished_at >= sim.post_roll_s:
-                        raise referee.verdict()
-                elif t - slot.start_t > slot.bo.timeout_s:
-                    raise RunEnded(
-                        False,
-                        "bo_timeout",
-                        f"BO {current} ({slot.bo.label}) did not end within {slot.bo.timeout_s:g} s",
-                    )
-                if hold is None:
-                    # --- current BO: reference and UFIC wrench (3)-(5) -----------------------------
-                    wrenches[current], ref = slot.control(t, state, dt)
-                    targets[current] = ref.wrench
-                    # --- switching: is the current BO done? --------------------------------------
-                    if blend_start is None:
-                        inp = SwitchInput(slot.bo, t - slot.start_t, state, pqm, goal_position, goal_rotation)
-                        if policy.done(inp, slot.ctx.start_position):  # type: ignore[union-attr]
-                            bo_end_times.append(t)
-                            log.event(t, "bo_end", index=current, bo=slot.bo.label, tank_j=energy)
-                            referee.bo_ended(current, t)
-                            if current == n_bos - 1:  # the process is finished: hold from this step on
-                                finished_at = t
-                                hold = _Hold(hold_stiffness, state)
-                                tank_marks.append(energy)
-                                log.event(t, "process_end", post_roll_s=sim.post_roll_s)
-                            else:
-                                nxt = slots[current + 1]
-                                nxt.start(
-                                    t, BOContext(state.position, state.rotation, goal_position, goal_rotation)
-                                )
-                                if policy.blends:
-                                    blend_start = t
-                                    log.event(t, "blend_start", src=current, dst=current + 1)
-                                else:  # hard switch: the next BO takes over at this very step
-                                    wrenches[current] = 0.0
-                                    targets[current] = 0.0
-                                    current += 1
-                                    tank_marks.append(energy)
-                                    slot = nxt
-                                    policy.bo_started(current, slot.bo)
-                                    log.event(t, "bo_start", index=current, bo=slot.bo.label, tank_j=energy)
-                                    wrenches[current], ref = slot.control(t, state, dt)
-                                    targets[current] = ref.wrench
-                # --- blending (14)-(20): the next BO runs alongside the current one ------------------
-                if hold is not None:  # post-roll: the hold alone, no BO acts
-                    alpha = 0.0
-                    weights = no_weights
-                    wrench_cmd = hold.control(state, dt)
-                    ref, wrench_target = hold.ref, hold.ref.wrench
-                elif blend_start is None:  # a single active BO: w = e_current and f' = f_ctrl,current
-                    alpha = 0.0
-                    weights = one_hot[current]
-                    wrench_cmd = wrenches[current].copy()
-                    wrench_target = targets[current]
-                else:
-                    alpha = blend_alpha(
-                        normalised_blend_time(t, blend_start, blend.duration_s), blend.sharpness
-                    )
-                    wrenches[current + 1], ref_next = slots[current + 1].control(t, state, dt)
-                    targets[current + 1] = ref_next.wrench
-                    weights = blend_weights(n_bos, current, alpha)
-                    wrench_cmd = blended_wrench(weights, wrenches)
-                    wrench_target = blended_wrench(weights, targets)
-                # --- joint torques (6): valve-gated wrench, gravity, null-space posture, clipped -----
-                rho_applied = rho  # the valve that gates this step's wrench, (27)
-                if rho_applied == 0.0:
-                    raise RunEnded(False, "tank_empty", "energy tank empty: valve closed, safety stop")
-                wrench_applied = rho_applied * wrench_cmd
-                tau = joint_torques(
-                    state, wrench_applied, q_posture, sim.nullspace_stiffness_nm_rad, torque_limits
+                policy.observe(pqm)
+                # --- sequencer: switching (10)-(13), blending (14)-(20), UFIC (3)-(5) --------
+                if seq.post_roll_over(t):
+                    raise referee.verdict()
+                cmd = seq.step(t, state, pqm, tank.energy_j)
+                _log_events(log, referee, t, cmd.events)
+                # --- torques (6) of the valve-gated wrench (27); the tank (25)-(26) -----------
+                rho = tank.valve
+                wrench_applied = tank.gate(cmd.wrench)
+                tau = trial.torques(state, wrench_applied)
+                tank.charge(controller_power(state.dq, tau, state.gravity_torque), dt)
+                # --- log (float32) and MuJoCo step --------------------------------------------
+                rec = _record(
+                    pqm, cmd, state, wrench_applied, tau, trial.truth.wrench_true, policy, tank, rho
                 )
-                if not math.isfinite(float(tau.sum())):
-                    raise RunEnded(False, "controller_fault", "NaN in the commanded torques")
-                # --- energy tank (25)-(26), charged with the power of the torques applied ----------
-                tank = tank_step(
-                    energy, controller_power(dq, tau, state.gravity_torque), dt, recipe.tank.cap_j
-                )
-                energy, rho = tank.energy_j, tank.valve
-                tank_min = min(tank_min, energy)
-                record = (pqm, wrench_cmd, wrench_applied, state.wrench_ext, truth.wrench_true, weights)
-                scalars = (
-                    n_bos if hold is not None else current,
-                    *policy.detector_output(),
-                    energy,
-                    rho_applied,
-                )
-                log.step(
-                    t, np.concatenate((*record, scalars, q, dq, tau, _ref_pose(ref), wrench_target))
-                )  # float32 in the log
-                # --- MuJoCo step ---------------------------------------------------------------
-                data.ctrl[:7] = tau
-                fixture.before_step(model, data)
-                mujoco.mj_step(model, data)
+                log.step(t, np.concatenate(rec))
+                trial.step_physics(tau)
                 tau_applied = tau
-                if blend_start is not None and alpha >= 1.0:
-                    wrenches[current] = 0.0
-                    targets[current] = 0.0
-                    current += 1
-                    tank_marks.append(energy)
-                    blend_start = None
-                    log.event(t, "blend_end", bo=slots[current].bo.label)
-                    policy.bo_started(current, slots[current].bo)
+                _log_events(log, referee, t, seq.end_step(t, tank.energy_j))
                 if progress is not None and k % 100 == 0:
-                    progress(t, "hold" if hold is not None else slots[current].bo.label)
+                    progress(t, seq.phase)
             raise RunEnded(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
         except RunEnded as end:
-            loop_wall = time.perf_counter() - loop_start
-            log.close(
-                "success" if end.success else "failure",
-                end.reason,
-                detail=end.detail,
-                duration_s=t,
-                tank_min_j=float(tank_min),
-                loop_wall_s=loop_wall,
-            )
-            return TrialResult(
-                process=recipe.name,
-                position=position,
-                method=method,
-                seed=seed,
-                success=end.success,
-                reason=end.reason,
-                detail=end.detail,
-                duration_s=t,
-                completion_time_s=finished_at if end.success else None,
-                tank_min_j=float(tank_min),
-                log=str(log_path),
-                bo_end_times_s=bo_end_times,
-                bo_tank_change_j=[
-                    float(b - a) for a, b in zip(tank_marks[:n_bos], [*tank_marks[1:], energy], strict=False)
-                ],
-                loop_wall_s=loop_wall,
-            )
+            return trial.finish(end, log, t, tank, time.perf_counter() - loop_start)
         finally:
             policy.close()
+
+
+def _record(
+    pqm: F64,
+    cmd: Command,
+    state: RobotState,
+    wrench_applied: F64,
+    tau: F64,
+    wrench_true: F64,
+    policy: SwitchingPolicy,
+    tank: _Tank,
+    rho: float,
+) -> StepRecord:
+    """This step's log record; ``rho`` is the valve that gated the step's wrench (27)."""
+    return StepRecord(
+        pqm=pqm,
+        wrench_cmd=cmd.wrench,
+        wrench_applied=wrench_applied,
+        wrench_ext_est=state.wrench_ext,
+        wrench_true=wrench_true,
+        weights=cmd.weights,
+        active_bo=(cmd.active_bo,),
+        detector=policy.detector_output(),
+        tank=(tank.energy_j, rho),
+        q=state.q,
+        dq=state.dq,
+        tau=tau,
+        ref_pose=_ref_pose(cmd.reference),
+        wrench_target=cmd.wrench_target,
+    )
+
+
+def _log_events(log: RunLogWriter, referee: Referee, t_s: float, events: Sequence[Event]) -> None:
+    """Write the sequencer's events; the referee learns of every BO end."""
+    for ev in events:
+        log.event(t_s, ev.kind, **ev.data)
+        if ev.kind is EventKind.BO_END:
+            referee.bo_ended(ev.data["index"], t_s)

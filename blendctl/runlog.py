@@ -39,6 +39,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from blendctl.errors import LogError
+from blendctl.vocabulary import OUTCOMES, Outcome
 
 STEP_TOPIC = "/step"
 """Topic of the per-step messages."""
@@ -54,9 +55,6 @@ EVENT_SCHEMA_NAME = "blendctl_msgs/Event"
 
 METADATA_NAME = "blendctl"
 """Name of the MCAP Metadata record holding the trial metadata."""
-
-OUTCOMES = ("success", "failure", "interrupted", "error")
-"""Event kinds that end a run; :meth:`RunLogWriter.close` writes exactly one of them."""
 
 CDR_HEADER = b"\x00\x01\x00\x00"
 """CDR encapsulation header: plain CDR, little endian, no options."""
@@ -335,11 +333,11 @@ class RunLogWriter:
         if self._closed:
             return
         if exc is None:
-            self.close("error", "writer closed without an outcome")
+            self.close(Outcome.ERROR, "writer closed without an outcome")
         elif isinstance(exc, KeyboardInterrupt):
-            self.close("interrupted", "KeyboardInterrupt")
+            self.close(Outcome.INTERRUPTED, "KeyboardInterrupt")
         else:
-            self.close("error", repr(exc))
+            self.close(Outcome.ERROR, repr(exc))
 
 
 @dataclass(frozen=True)

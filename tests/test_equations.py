@@ -7,43 +7,13 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
+from states import DOWN, make_state
 
 from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
 from blendctl.control.poses import axis_angle_matrix, orientation_error, rotation_vector
 from blendctl.control.pqm import N_PQM, PQM_NAMES, pqm_vector
 from blendctl.control.tank import controller_power, tank_power, tank_step, valve
 from blendctl.control.ufic import Reference, UficGains, joint_torques, ufic
-from blendctl.state import RobotState
-
-DOWN = np.diag([1.0, -1.0, -1.0])
-
-
-def make_state(**overrides: object) -> RobotState:
-    """A hand-made snapshot: identity Cartesian inertia, tool pointing down at (0.4, 0, 0.2)."""
-    rng = np.random.default_rng(0)
-    jac = rng.normal(size=(6, 7))
-    mass = np.eye(7) * 2.0
-    minv = np.linalg.inv(mass)
-    lam = np.linalg.inv(jac @ minv @ jac.T)
-    fields: dict[str, object] = dict(
-        t_s=0.0,
-        q=np.zeros(7),
-        dq=np.zeros(7),
-        tau_measured=np.arange(7, dtype=float),
-        position=np.array([0.4, 0.0, 0.2]),
-        rotation=DOWN.copy(),
-        twist=np.zeros(6),
-        jacobian=jac,
-        mass_matrix=mass,
-        lambda_c=np.eye(6) * 4.0,
-        coriolis=np.zeros((7, 7)),
-        jdot=np.zeros((6, 7)),
-        jbar=minv @ jac.T @ lam,
-        gravity_torque=np.zeros(7),
-        wrench_ext=np.zeros(6),
-    )
-    fields.update(overrides)
-    return RobotState(**fields)  # type: ignore[arg-type]
 
 
 def gains(**overrides: object) -> UficGains:

@@ -19,23 +19,12 @@ import numpy as np
 
 from blendctl.control import kernels
 from blendctl.state import F64, RobotState
+from blendctl.vocabulary import N_PQM, PQM_NAMES
+
+__all__ = ["GRAVITY_UP_M_S2", "N_PQM", "PQM_NAMES", "ROT_TOOL_DOWN", "pqm_vector"]
 
 GRAVITY_UP_M_S2 = np.array([0.0, 0.0, 9.81])
 ROT_TOOL_DOWN = np.diag([1.0, -1.0, -1.0])
-PQM_NAMES: tuple[str, ...] = (
-    *(f"x_{a}" for a in ("px", "py", "pz", "rx", "ry", "rz")),
-    *(f"xd_{a}" for a in ("vx", "vy", "vz", "wx", "wy", "wz")),
-    *(f"fext_{a}" for a in ("fx", "fy", "fz", "mx", "my", "mz")),
-    *(f"tau_j{i}" for i in range(1, 8)),
-    "dist_x",
-    "dist_y",
-    "dist_z",
-    "dist_norm",
-    "e_ke",
-    "e_pe",
-    "e_pe_dot",
-)
-N_PQM = 32
 
 
 def pqm_vector(state: RobotState, goal_position: F64, tool_mass_kg: float) -> F64:

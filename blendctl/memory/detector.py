@@ -41,7 +41,8 @@ import numpy as np
 import torch
 
 from blendctl.errors import ModelError
-from blendctl.memory.model import INPUT_SIZE, WINDOW, BiLSTMDetector, load_model
+from blendctl.memory.model import BiLSTMDetector, load_model
+from blendctl.vocabulary import INPUT_SIZE, WINDOW
 
 BACKEND = "torchscript_trace_freeze"
 """Chosen inference path of the LSTM (see the module docstring): one frozen TorchScript call."""

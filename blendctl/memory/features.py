@@ -1,6 +1,6 @@
 """The detectors' input transform: from the logged s_t of (7) to what says a BO is done.
 
-The log keeps the paper's 32 PQMs as they are (:data:`blendctl.control.pqm.PQM_NAMES`). Fed
+The log keeps the paper's 32 PQMs as they are (:data:`blendctl.vocabulary.PQM_NAMES`). Fed
 to the BiLSTM raw, they tell the model *where* the robot is -- the absolute tip pose, and joint
 torques whose level is set by gravity in the arm's configuration -- and a model trained at a few
 places learns those places: at position A (tip 94 mm high, above every old training height) the
@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import torch
 
-from blendctl.control.pqm import N_PQM, PQM_NAMES
+from blendctl.vocabulary import N_PQM, PQM_NAMES
 
 RELATIVE = "relative"
 ABSOLUTE = "absolute"

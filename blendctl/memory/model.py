@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -35,19 +34,14 @@ from torch import nn
 
 from blendctl import code_version
 from blendctl.errors import ModelError
+from blendctl.files import write_atomic
 from blendctl.memory import features
-from blendctl.recipe import MODEL_FOR_KIND
 from blendctl.runlog import json_safe
+from blendctl.vocabulary import INPUT_SIZE, MODEL_FOR_KIND, MODEL_NAMES, WINDOW, kinds_for_model
 
 FORMAT_VERSION = 2
 """Version of the model file pair; :func:`load_model` refuses any other (1: raw PQMs, no
 input transform; 2: the input transform named in the sidecar)."""
-
-INPUT_SIZE = 32
-"""PQMs per step, (7) [-]."""
-
-WINDOW = 500
-"""Samples per detector window: 0.5 s at 1 kHz (Sec. III.A) [-]."""
 
 HIDDEN_SIZE = 64
 """Units per direction of each LSTM layer (Sec. III.A) [-]."""
@@ -57,14 +51,6 @@ NUM_LAYERS = 2
 
 MIN_STD = 1e-6
 """Floor of a stored input standard deviation: a constant PQM channel is divided by 1, not 0."""
-
-MODEL_NAMES: tuple[str, ...] = tuple(dict.fromkeys(m for m in MODEL_FOR_KIND.values() if m is not None))
-"""Table II model names, in recipe order."""
-
-
-def kinds_for_model(name: str) -> list[str]:
-    """BO kinds whose end the Table II model ``name`` decides (``screw_driving`` -> ``[screw]``)."""
-    return [kind for kind, model in MODEL_FOR_KIND.items() if model == name]
 
 
 class BiLSTMDetector(nn.Module):
@@ -145,12 +131,6 @@ def model_paths(path: str | Path) -> tuple[Path, Path]:
     return p.parent / f"{p.name}.safetensors", p.parent / f"{p.name}.json"
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.parent / f".{path.name}.tmp"
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def save_model(path: str | Path, model: BiLSTMDetector, sidecar: Mapping[str, Any]) -> tuple[Path, Path]:
     """Write ``model`` as ``NAME.safetensors`` plus the ``NAME.json`` sidecar.
 
@@ -191,9 +171,9 @@ def save_model(path: str | Path, model: BiLSTMDetector, sidecar: Mapping[str, An
         "code_version": sidecar.get("code_version") or code_version(),
     }
     blob = st_save(state, metadata={"format_version": str(FORMAT_VERSION), "model": str(name)})
-    _atomic_write(weights_path, blob)
+    write_atomic(weights_path, blob)
     text = json.dumps(json_safe(meta), indent=2, allow_nan=False) + "\n"
-    _atomic_write(sidecar_path, text.encode("utf-8"))
+    write_atomic(sidecar_path, text.encode("utf-8"))
     return weights_path, sidecar_path
 
 

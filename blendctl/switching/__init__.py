@@ -21,10 +21,10 @@ from blendctl.sim.truth import GroundTruth
 from blendctl.switching.base import SwitchingPolicy, SwitchInput
 from blendctl.switching.baseline import BaselinePolicy
 from blendctl.switching.oracle import DelayedOraclePolicy, OraclePolicy
+from blendctl.vocabulary import Method
 
-__all__ = ["METHODS", "SwitchInput", "SwitchingPolicy", "make_policy"]
+__all__ = ["SwitchInput", "SwitchingPolicy", "make_policy"]
 
-METHODS = ("learned", "oracle", "baseline", "delayed_oracle")
 RECORD_HOLD_S = (0.1, 0.6)
 """Range of the delayed oracle's hold after each true end [s] (windows after the end)."""
 
@@ -46,16 +46,16 @@ def make_policy(
     Raises:
         ModelError: ``learned`` and a model is missing or does not fit.
     """
-    if method == "learned":
+    if method == Method.LEARNED:
         from blendctl.switching.learned import LearnedPolicy  # torch: only when asked for
 
         if recipe is None:
             raise BlendctlError("learned switching needs the recipe (its BOs name their models)")
         return LearnedPolicy.for_recipe(recipe, models_dir or rc.models_dir())
-    if method == "oracle":
+    if method == Method.ORACLE:
         return OraclePolicy(truth)
-    if method == "delayed_oracle":
+    if method == Method.DELAYED_ORACLE:
         return DelayedOraclePolicy(truth, np.random.default_rng([seed, 2]), RECORD_HOLD_S)
-    if method == "baseline":
+    if method == Method.BASELINE:
         return BaselinePolicy()
-    raise BlendctlError(f"unknown switching method {method!r}; choose one of {', '.join(METHODS)}")
+    raise BlendctlError(f"unknown switching method {method!r}; choose one of {', '.join(Method)}")

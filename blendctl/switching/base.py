@@ -12,6 +12,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.control.poses import orientation_error
 from blendctl.state import F64, RobotState
+from blendctl.vocabulary import Method
 
 
 @dataclass(frozen=True, slots=True)
@@ -74,7 +75,7 @@ def bo_final_target(bo: rc.BO, goal_position: F64, start_position: F64) -> F64:
 class SwitchingPolicy(ABC):
     """Decides, once per control step, whether the current BO is done."""
 
-    name: str
+    name: Method
     blends: bool = True
     """Whether transitions are blended (14)-(19); the baseline switches hard."""
 

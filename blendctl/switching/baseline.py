@@ -7,6 +7,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.state import F64
 from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target, condition_met
+from blendctl.vocabulary import Method
 
 AXES: dict[str, list[int]] = {"x": [0], "y": [1], "z": [2], "xy": [0, 1], "xyz": [0, 1, 2]}
 
@@ -21,7 +22,7 @@ def threshold_crossed(th: rc.PositionThreshold, position: F64, origin: F64) -> b
 class BaselinePolicy(SwitchingPolicy):
     """Switch when the BO's position threshold is crossed; recipe condition for BOs without one."""
 
-    name = "baseline"
+    name = Method.BASELINE
     blends = False
 
     def done(self, inp: SwitchInput, start_position: F64) -> bool:

@@ -21,7 +21,6 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.errors import ModelError
 from blendctl.memory.detector import Detector, MovingAverageTrigger
-from blendctl.memory.model import INPUT_SIZE, WINDOW
 from blendctl.state import F64
 from blendctl.switching.base import (
     SwitchingPolicy,
@@ -30,6 +29,7 @@ from blendctl.switching.base import (
     condition_met,
     missing_models,
 )
+from blendctl.vocabulary import INPUT_SIZE, WINDOW, Method
 
 SWITCH_INTERVAL_S = 5e-4
 """Python's thread switch interval while a pipelined detector runs [s] (see ``__init__``)."""
@@ -49,7 +49,7 @@ class LearnedPolicy(SwitchingPolicy):
             step). False: call it in the loop, no latency.
     """
 
-    name = "learned"
+    name = Method.LEARNED
 
     def __init__(self, detectors: dict[int, Detector], every_n_steps: int, pipelined: bool = True) -> None:
         self._detectors = detectors

@@ -8,18 +8,7 @@ from blendctl import recipe as rc
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64
 from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target, condition_met
-
-TRUE_END_FLAG: dict[str, str] = {
-    "establish_contact": "contact",
-    "find_socket": "socket_found",
-    "find_hole": "hole_found",
-    "find_screw": "screw_engaged",
-    "insert": "inserted",
-    "plug": "plugged",
-    "unplug": "unplugged",
-    "screw": "seated",
-}
-"""Ground-truth flag that marks the true end of each BO kind (move-to-pose: its condition)."""
+from blendctl.vocabulary import TRUE_END_FLAG, Method
 
 
 def true_end(bo: rc.BO, truth: dict[str, bool]) -> bool | None:
@@ -37,7 +26,7 @@ class OraclePolicy(SwitchingPolicy):
         truth: The world's truth port (the only policy that is handed one).
     """
 
-    name = "oracle"
+    name = Method.ORACLE
 
     def __init__(self, truth: GroundTruth) -> None:
         self._truth = truth
@@ -66,7 +55,7 @@ class DelayedOraclePolicy(OraclePolicy):
         hold_s: Range of the hold after the true end [s].
     """
 
-    name = "delayed_oracle"
+    name = Method.DELAYED_ORACLE
 
     def __init__(self, truth: GroundTruth, rng: np.random.Generator, hold_s: tuple[float, float]) -> None:
         super().__init__(truth)

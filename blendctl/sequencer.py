@@ -1,0 +1,354 @@
+"""The BO sequencer: which BOs act, with what weight, and what they command, step by step.
+
+It owns what the executor's loop used to carry in loose locals: the BO slots (each BO's start,
+context and force integral), the current BO, the blend into the next one (14)-(20), the
+post-roll hold after the last BO, and the BO-level bookkeeping (end times, tank marks).
+
+Per control step the loop calls :meth:`BOSequencer.step` once, between the PQMs and the
+torques. It starts the current BO when it begins, asks the switching policy whether the BO is
+done, starts the next BO as a blend or a hard switch (one code path for both), and returns a
+:class:`Command`: the weights, the commanded wrench f'_ctrl, the force target, the reference
+and the events to log. After the physics step, :meth:`BOSequencer.end_step` completes a
+blend whose weight reached 1.
+
+Pure: it reads the robot snapshot and never touches MuJoCo, so it is tested on hand-made
+states (``tests/test_sequencer.py``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from blendctl import recipe as rc
+from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
+from blendctl.control.bos import BOContext, reference
+from blendctl.control.ufic import Reference, UficGains, ufic
+from blendctl.referee import RunEnded
+from blendctl.state import F64, RobotState
+from blendctl.switching.base import SwitchInput
+from blendctl.vocabulary import EventKind
+
+__all__ = ["BOSequencer", "Command", "Event", "Hold", "Slot", "Switcher", "gains_of"]
+
+
+class Switcher(Protocol):
+    """What the sequencer needs of a switching policy (:class:`~blendctl.switching.SwitchingPolicy`)."""
+
+    @property
+    def blends(self) -> bool:
+        """Whether a BO end starts a sigmoid blend (True) or a hard switch (False)."""
+        ...
+
+    def bo_started(self, index: int, bo: rc.BO) -> None:
+        """A new BO became current."""
+        ...
+
+    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+        """Whether the current BO is done at this step."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """One ``/events`` message of the run log: its kind and data (the time is the step's)."""
+
+    kind: EventKind
+    data: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """What the BOs command at one step, before the valve and the torque mapping."""
+
+    weights: F64
+    """w_BO of (16)-(19) (n_bos,); all zero in the post-roll hold."""
+    wrench: F64
+    """f'_ctrl of (20) (6,) [N, Nm]."""
+    wrench_target: F64
+    """f_d blended like f'_ctrl (6,) [N, Nm]; zero in the post-roll hold."""
+    reference: Reference
+    """x_d of the current BO (of the hold in the post-roll)."""
+    active_bo: int
+    """Index of the current BO; n_bos in the post-roll hold."""
+    alpha: float
+    """Blend parameter of (15) [-]; 0 outside a blend."""
+    events: tuple[Event, ...]
+    """Events of this step, in the order they happened."""
+
+
+def gains_of(g: rc.Gains) -> UficGains:
+    """The UFIC gains of (4)-(5) as arrays, from a recipe's ``gains``."""
+    return UficGains(
+        stiffness=np.asarray(g.stiffness, dtype=float),
+        damping=None if g.damping == "critical" else np.asarray(g.damping, dtype=float),
+        damping_ratio=g.damping_ratio,
+        min_damping=np.asarray(g.min_damping, dtype=float),
+        force_p=g.force_p,
+        force_i=g.force_i,
+        integral_limit=g.force_integral_limit,
+    )
+
+
+@dataclass
+class Slot:
+    """Run-time state of one BO of the sequence."""
+
+    bo: rc.BO
+    gains: UficGains
+    start_t: float = -1.0
+    """When the BO began (became current, or the target of a blend) [s]; -1 before."""
+    ctx: BOContext | None = None
+    force_integral: F64 = field(default_factory=lambda: np.zeros(6))
+    """Integral of the force error of (5) (6,) [N s, Nm s]."""
+
+    def start(self, t_s: float, ctx: BOContext) -> None:
+        """The BO begins (becomes current, or the target of a blend)."""
+        self.start_t, self.ctx = t_s, ctx
+
+    def control(self, t_s: float, state: RobotState, dt_s: float) -> tuple[F64, Reference]:
+        """This BO's UFIC wrench f_ctrl,BO of (3) at ``t_s`` and the reference it tracks."""
+        assert self.ctx is not None  # invariant: start() ran first
+        ref = reference(self.bo, t_s - self.start_t, self.ctx)
+        out = ufic(state, ref, self.gains, self.force_integral, dt_s)
+        self.force_integral = out.force_integral
+        return out.wrench, ref
+
+
+class Hold:
+    """The post-roll: hold the pose the tool has when the last BO ends; no force target, no motion.
+
+    Pure impedance (K_C from ``simulation.hold_stiffness``, critically damped, K_p = K_i = 0)
+    around a fixed x_d, so a finished process stops working: a screw that is short stays short.
+    """
+
+    def __init__(self, stiffness: F64, state: RobotState) -> None:
+        self.gains = UficGains(
+            stiffness=stiffness,
+            damping=None,
+            damping_ratio=1.0,
+            min_damping=np.zeros(6),
+            force_p=0.0,
+            force_i=0.0,
+            integral_limit=1.0,
+        )
+        zero = np.zeros(6)
+        self.ref = Reference(state.position.copy(), state.rotation.copy(), zero, zero, zero)
+        self._integral = np.zeros(6)
+
+    def control(self, state: RobotState, dt_s: float) -> F64:
+        """f_imp of (4) around the held pose (6,) [N, Nm]."""
+        return ufic(state, self.ref, self.gains, self._integral, dt_s).wrench
+
+
+class BOSequencer:
+    """Runs a recipe's BOs in order, blending or hard-switching from one to the next.
+
+    Args:
+        bos: The recipe's BO sequence (at least one).
+        blending: T_blend and l of (14)-(15).
+        policy: Decides when the current BO is done; told when a BO becomes current.
+        goal_position: Believed execution position x_goal (3,) [m].
+        goal_rotation: Tool orientation at the execution position (3, 3).
+        hold_stiffness: K_C of the post-roll hold (6,) [N/m, Nm/rad].
+        post_roll_s: How long the hold lasts after the last BO ends [s].
+        dt_s: Control period [s].
+    """
+
+    def __init__(
+        self,
+        bos: Sequence[rc.BO],
+        blending: rc.Blending,
+        policy: Switcher,
+        goal_position: F64,
+        goal_rotation: F64,
+        hold_stiffness: F64,
+        post_roll_s: float,
+        dt_s: float,
+    ) -> None:
+        if not bos:
+            raise ValueError("a BO sequence needs at least one BO")
+        self.slots = [Slot(bo, gains_of(bo.gains)) for bo in bos]
+        self.n_bos = len(self.slots)
+        self._blending = blending
+        self._policy = policy
+        self._goal = (goal_position, goal_rotation)
+        self._hold_stiffness = hold_stiffness
+        self._post_roll_s = post_roll_s
+        self._dt = dt_s
+        self._wrenches = np.zeros((self.n_bos, 6))  # f_ctrl of each active BO; other rows zero
+        self._targets = np.zeros((self.n_bos, 6))  # f_d of each active BO; other rows zero
+        self._one_hot = np.eye(self.n_bos)
+        self._no_weights = np.zeros(self.n_bos)
+        self._ref: Reference | None = None  # x_d of the current BO at this step
+        self.current = 0
+        """Index of the current BO (the source of a blend)."""
+        self.blend_start_s: float | None = None
+        """When the running blend began [s]; None outside a blend."""
+        self.hold: Hold | None = None
+        """The post-roll hold, from when the last BO ended."""
+        self.finished_at_s: float | None = None
+        """When the last BO ended [s] (the process's completion time)."""
+        self.bo_end_times_s: list[float] = []
+        """When each BO ended, in order [s]."""
+        self.tank_marks_j: list[float] = []
+        """Tank level each time a BO became current, and when the last one ended [J]."""
+
+    @property
+    def active(self) -> tuple[int, ...]:
+        """Indices of the BOs that act now: the current one, and the next during a blend."""
+        return (self.current, self.current + 1) if self.blend_start_s is not None else (self.current,)
+
+    @property
+    def phase(self) -> str:
+        """The current BO's label, or ``hold`` in the post-roll."""
+        return "hold" if self.hold is not None else self.slots[self.current].bo.label
+
+    def post_roll_over(self, t_s: float) -> bool:
+        """Whether the post-roll hold after the last BO has lasted ``post_roll_s``."""
+        return self.finished_at_s is not None and t_s - self.finished_at_s >= self._post_roll_s
+
+    def step(self, t_s: float, state: RobotState, pqm: F64, tank_j: float) -> Command:
+        """Advance one control step: start, switching, blending, and the command of (20).
+
+        Args:
+            t_s: Time of the step [s].
+            state: The robot's snapshot at ``t_s``.
+            pqm: s_t of (7) (32,), for the switching policy.
+            tank_j: E_tank before this step's update [J] (written into the events).
+
+        Raises:
+            RunEnded: The current BO exceeded its timeout.
+        """
+        events: list[Event] = []
+        slot = self.slots[self.current]
+        if slot.ctx is None:  # only the first BO: every later one starts when its predecessor ends
+            self._begin_first(t_s, state, tank_j, events)
+        if self.finished_at_s is None and t_s - slot.start_t > slot.bo.timeout_s:
+            raise RunEnded(
+                False,
+                "bo_timeout",
+                f"BO {self.current} ({slot.bo.label}) did not end within {slot.bo.timeout_s:g} s",
+            )
+        if self.hold is None:
+            self._control_current(t_s, state)
+            if self.blend_start_s is None:
+                self._switch(t_s, state, pqm, tank_j, events)
+        return self._command(t_s, state, events)
+
+    def end_step(self, t_s: float, tank_j: float) -> tuple[Event, ...]:
+        """After the physics step: a blend whose weight reached 1 ends; the next BO is current.
+
+        Args:
+            t_s: Time of the step just simulated [s].
+            tank_j: E_tank after this step's update [J].
+        """
+        if self.blend_start_s is None or self._alpha(t_s) < 1.0:
+            return ()
+        self.blend_start_s = None
+        self._retire_current()
+        self.tank_marks_j.append(tank_j)
+        event = Event(EventKind.BLEND_END, {"bo": self.slots[self.current].bo.label})
+        self._policy.bo_started(self.current, self.slots[self.current].bo)
+        return (event,)
+
+    # --- the pieces of a step ----------------------------------------------------------------
+
+    def _context(self, state: RobotState) -> BOContext:
+        return BOContext(state.position, state.rotation, *self._goal)
+
+    def _begin_first(self, t_s: float, state: RobotState, tank_j: float, events: list[Event]) -> None:
+        """The first BO starts: it is current from this step on."""
+        slot = self.slots[self.current]
+        slot.start(t_s, self._context(state))
+        self.tank_marks_j.append(tank_j)
+        self._policy.bo_started(self.current, slot.bo)
+        events.append(
+            Event(EventKind.BO_START, {"index": self.current, "bo": slot.bo.label, "tank_j": tank_j})
+        )
+
+    def _control_current(self, t_s: float, state: RobotState) -> None:
+        """The current BO's reference and UFIC wrench (3)-(5)."""
+        self._wrenches[self.current], self._ref = self.slots[self.current].control(t_s, state, self._dt)
+        self._targets[self.current] = self._ref.wrench
+
+    def _switch(self, t_s: float, state: RobotState, pqm: F64, tank_j: float, events: list[Event]) -> None:
+        """Ask the policy whether the current BO is done; if so, end it and start what follows."""
+        slot = self.slots[self.current]
+        assert slot.ctx is not None  # invariant: the current BO has started
+        inp = SwitchInput(slot.bo, t_s - slot.start_t, state, pqm, *self._goal)
+        if not self._policy.done(inp, slot.ctx.start_position):
+            return
+        self.bo_end_times_s.append(t_s)
+        events.append(Event(EventKind.BO_END, {"index": self.current, "bo": slot.bo.label, "tank_j": tank_j}))
+        if self.current == self.n_bos - 1:  # the process is finished: hold from this step on
+            self.finished_at_s = t_s
+            self.hold = Hold(self._hold_stiffness, state)
+            self.tank_marks_j.append(tank_j)
+            events.append(Event(EventKind.PROCESS_END, {"post_roll_s": self._post_roll_s}))
+            return
+        self.slots[self.current + 1].start(t_s, self._context(state))
+        if self._policy.blends:
+            self.blend_start_s = t_s
+            events.append(Event(EventKind.BLEND_START, {"src": self.current, "dst": self.current + 1}))
+            return
+        # hard switch: the next BO takes over at this very step
+        self._retire_current()
+        self.tank_marks_j.append(tank_j)
+        nxt = self.slots[self.current]
+        self._policy.bo_started(self.current, nxt.bo)
+        events.append(
+            Event(EventKind.BO_START, {"index": self.current, "bo": nxt.bo.label, "tank_j": tank_j})
+        )
+        self._control_current(t_s, state)
+
+    def _retire_current(self) -> None:
+        """The current BO stops acting; the next one becomes current."""
+        self._wrenches[self.current] = 0.0
+        self._targets[self.current] = 0.0
+        self.current += 1
+
+    def _alpha(self, t_s: float) -> float:
+        assert self.blend_start_s is not None
+        return blend_alpha(
+            normalised_blend_time(t_s, self.blend_start_s, self._blending.duration_s),
+            self._blending.sharpness,
+        )
+
+    def _command(self, t_s: float, state: RobotState, events: list[Event]) -> Command:
+        """Weights and f'_ctrl of (14)-(20) from the BOs that act now."""
+        ref = self._ref
+        if self.hold is not None:  # post-roll: the hold alone, no BO acts
+            wrench = self.hold.control(state, self._dt)
+            return Command(
+                self._no_weights, wrench, self.hold.ref.wrench, self.hold.ref, self.n_bos, 0.0, tuple(events)
+            )
+        assert ref is not None  # invariant: _control_current ran at this step
+        if self.blend_start_s is None:  # a single active BO: w = e_current and f' = f_ctrl,current
+            cur = self.current
+            return Command(
+                self._one_hot[cur],
+                self._wrenches[cur].copy(),
+                self._targets[cur].copy(),
+                ref,
+                cur,
+                0.0,
+                tuple(events),
+            )
+        alpha = self._alpha(t_s)
+        nxt = self.current + 1
+        self._wrenches[nxt], ref_next = self.slots[nxt].control(t_s, state, self._dt)
+        self._targets[nxt] = ref_next.wrench
+        weights = blend_weights(self.n_bos, self.current, alpha)
+        return Command(
+            weights,
+            blended_wrench(weights, self._wrenches),
+            blended_wrench(weights, self._targets),
+            ref,
+            self.current,
+            alpha,
+            tuple(events),
+        )

@@ -1,0 +1,59 @@
+"""The per-step record of the run log, defined once: its fields, their order and sizes.
+
+:class:`StepRecord` is one control step as ``/step`` stores it (float32). The log's field
+layout (:func:`step_fields`) and the row the writer stores (``np.concatenate(record)``) both
+come from this one declaration, so they cannot disagree.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, NamedTuple, get_type_hints
+
+from blendctl.state import F64
+from blendctl.vocabulary import N_PQM
+
+PER_BO = -1
+"""Size marker: one value per BO of the recipe."""
+
+
+class StepRecord(NamedTuple):
+    """One control step of the run log; ``Annotated`` sizes give the layout (``PER_BO``: n_bos)."""
+
+    pqm: Annotated[F64, N_PQM]
+    """s_t of (7) (32,)."""
+    wrench_cmd: Annotated[F64, 6]
+    """f'_ctrl of (20) (6,) [N, Nm]."""
+    wrench_applied: Annotated[F64, 6]
+    """rho f'_ctrl of (27) (6,) [N, Nm]."""
+    wrench_ext_est: Annotated[F64, 6]
+    """f_ext estimate on the robot (6,) [N, Nm]."""
+    wrench_true: Annotated[F64, 6]
+    """The simulator's contact wrench on the tool, on the robot (6,) [N, Nm] (truth, logged only)."""
+    weights: Annotated[F64, PER_BO]
+    """w_BO of (16)-(19) (n_bos,)."""
+    active_bo: Annotated[tuple[float], 1]
+    """Index of the current BO; n_bos during the post-roll hold."""
+    detector: Annotated[tuple[float, float], 2]
+    """Detector output y_hat and its moving average (NaN without a detector)."""
+    tank: Annotated[tuple[float, float], 2]
+    """E_tank [J] and the valve rho that gated this step's wrench."""
+    q: Annotated[F64, 7]
+    """Measured joint positions (7,) [rad]."""
+    dq: Annotated[F64, 7]
+    """Measured joint velocities (7,) [rad/s]."""
+    tau: Annotated[F64, 7]
+    """Applied joint torque, after clipping (7,) [Nm]."""
+    ref_pose: Annotated[F64, 6]
+    """x_d of the current BO: position [m], rotation vector from tool-down [rad] (6,)."""
+    wrench_target: Annotated[F64, 6]
+    """f_d, blended like f'_ctrl (zero in the post-roll hold) (6,) [N, Nm]."""
+
+
+_SIZES: dict[str, int] = {
+    name: hint.__metadata__[0] for name, hint in get_type_hints(StepRecord, include_extras=True).items()
+}
+
+
+def step_fields(n_bos: int) -> dict[str, int]:
+    """Field name -> number of float32 values of the ``/step`` record, in row order."""
+    return {name: n_bos if _SIZES[name] == PER_BO else _SIZES[name] for name in StepRecord._fields}
