@@ -80,7 +80,7 @@ def test_recipes_command_without_recipes_warns(tmp_path: Path, monkeypatch: pyte
 def test_unknown_process_without_recipes_names_the_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr("blendctl.recipe.recipes_dir", lambda: tmp_path)
+    monkeypatch.setattr("blendctl.recipe.overrides.recipes_dir", lambda: tmp_path)
     monkeypatch.chdir(tmp_path)
     with pytest.raises(RecipeError, match=f"no recipe is shipped: {tmp_path} holds no"):
         resolve_process("usb")

@@ -8,13 +8,16 @@ from __future__ import annotations
 
 import copy
 import math
+import subprocess
+import sys
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import pytest
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
+from blendctl import recipe as rc
 from blendctl.errors import RecipeError
 from blendctl.recipe import (
     MODEL_FOR_KIND,
@@ -25,6 +28,7 @@ from blendctl.recipe import (
     recipes_dir,
     resolve_process,
 )
+from blendctl.vocabulary import BO_KINDS
 
 TOUCH_TEXT = (recipes_dir() / "touch.yaml").read_text(encoding="utf-8")
 TOUCH: dict[str, Any] = yaml.safe_load(TOUCH_TEXT)
@@ -34,7 +38,7 @@ X_A = (0.465, -0.156, 0.094, 0.962, -0.275, -0.002)
 
 def _mutated(path: tuple[str | int, ...], value: object) -> str:
     data = copy.deepcopy(TOUCH)
-    node = data
+    node: Any = data  # mappings and lists, indexed by str and int
     for key in path[:-1]:
         node = node[key]
     node[path[-1]] = value
@@ -55,6 +59,50 @@ def _fields(problems: list[tuple[str, str]]) -> list[str]:
 
 def _line_with(text: str, fragment: str) -> int:
     return next(i for i, line in enumerate(text.splitlines(), 1) if fragment in line)
+
+
+# --- the schema itself -----------------------------------------------------------------------
+
+
+def _models(root: type[BaseModel]) -> set[type[BaseModel]]:
+    """``root`` and every model reachable through its fields' annotations."""
+    seen: set[type[BaseModel]] = set()
+    todo: list[object] = [root]
+    while todo:
+        tp = todo.pop()
+        if isinstance(tp, type) and issubclass(tp, BaseModel):
+            if tp not in seen:
+                seen.add(tp)
+                todo.extend(f.annotation for f in tp.model_fields.values())
+        else:
+            todo.extend(get_args(tp))
+    return seen
+
+
+def test_every_field_is_described() -> None:
+    """STYLE: a description on every recipe field (units in the name or the description)."""
+    bare = [
+        f"{m.__name__}.{n}" for m in _models(Recipe) for n, f in m.model_fields.items() if not f.description
+    ]
+    assert not bare, f"fields without a description: {sorted(bare)}"
+
+
+def test_bo_kinds_are_the_vocabulary() -> None:
+    """The BO union's kinds are vocabulary.BO_KINDS, in Table I's order, and rc re-exports that."""
+    (union, *_) = get_args(rc.BO)
+    kinds = tuple(str(k) for m in get_args(union) for k in get_args(m.model_fields["kind"].annotation))
+    assert kinds == BO_KINDS
+    assert rc.BO_KINDS is BO_KINDS
+
+
+def test_import_loads_nothing_heavy() -> None:
+    """``blendctl validate`` must stay instant: the recipe package imports no simulator or learner."""
+    heavy = ("numpy", "torch", "mujoco", "pinocchio", "numba")
+    probe = f"import sys, blendctl.recipe; print(sorted(m for m in {heavy!r} if m in sys.modules))"
+    proc = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=60, check=True
+    )
+    assert proc.stdout.strip() == "[]"
 
 
 # --- valid edge cases -------------------------------------------------------------------------

@@ -1,0 +1,100 @@
+"""Process recipes: the schema, reading it from YAML, and overrides and paths.
+
+Three rooms, one public face (``from blendctl import recipe as rc``; ``rc.Recipe``,
+``rc.load_recipe``):
+
+- :mod:`~blendctl.recipe.schema`: the pydantic models, the one source of truth for a recipe;
+- :mod:`~blendctl.recipe.loading`: YAML text or file to a validated recipe, every problem in
+  words naming the file, the field and its line;
+- :mod:`~blendctl.recipe.overrides`: ``--set KEY=VALUE`` overrides, the shipped ``recipes/``
+  and ``models/`` folders and the lookup of a process by name.
+
+Imports nothing heavy (pydantic and PyYAML only): ``blendctl validate`` never touches MuJoCo,
+pinocchio, numba or torch.
+"""
+
+from __future__ import annotations
+
+from blendctl.recipe.loading import load_recipe, parse_recipe
+from blendctl.recipe.overrides import (
+    apply_overrides,
+    models_dir,
+    parse_override,
+    recipes_dir,
+    resolve_process,
+)
+from blendctl.recipe.schema import (
+    BO,
+    TOOLS_FOR_FIXTURE,
+    Axis,
+    Blending,
+    Condition,
+    EstablishContact,
+    FindHole,
+    FindScrew,
+    FindSocket,
+    Gains,
+    Insert,
+    LearnedTermination,
+    MoveToPose,
+    Noise,
+    Plug,
+    Pose,
+    PoseReached,
+    Positions,
+    PositionThreshold,
+    Randomisation,
+    Recipe,
+    RisenAbove,
+    Screw,
+    Settled,
+    Simulation,
+    Tank,
+    Termination,
+    Unplug,
+    Vec3,
+    Vec6,
+)
+from blendctl.vocabulary import BO_KINDS, MODEL_FOR_KIND
+
+__all__ = [
+    "BO",
+    "BO_KINDS",
+    "MODEL_FOR_KIND",
+    "TOOLS_FOR_FIXTURE",
+    "Axis",
+    "Blending",
+    "Condition",
+    "EstablishContact",
+    "FindHole",
+    "FindScrew",
+    "FindSocket",
+    "Gains",
+    "Insert",
+    "LearnedTermination",
+    "MoveToPose",
+    "Noise",
+    "Plug",
+    "Pose",
+    "PoseReached",
+    "PositionThreshold",
+    "Positions",
+    "Randomisation",
+    "Recipe",
+    "RisenAbove",
+    "Screw",
+    "Settled",
+    "Simulation",
+    "Tank",
+    "Termination",
+    "Unplug",
+    "Vec3",
+    "Vec6",
+    "apply_overrides",
+    "load_recipe",
+    "models_dir",
+    "parse_override",
+    "parse_recipe",
+    "recipes_dir",
+    "resolve_process",
+]

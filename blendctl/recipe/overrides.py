@@ -1,0 +1,126 @@
+"""Changing and finding recipes: ``--set KEY=VALUE`` overrides, and the folders blendctl ships.
+
+Imports nothing heavy (PyYAML only, besides this package).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+from blendctl.errors import RecipeError
+from blendctl.recipe.loading import as_json_types, compose_yaml, parse_recipe
+from blendctl.recipe.schema import Recipe
+
+
+def parse_override(item: str) -> tuple[list[str | int], object]:
+    """Split one ``KEY=VALUE`` override into its key path and its YAML value.
+
+    ``KEY`` is a dotted path into the recipe (``simulation.randomisation.fixture_offset_m``,
+    ``bos.2.timeout_s``: a number picks a list item); ``VALUE`` is read as YAML (``0.004``,
+    ``[0.7, 1.4]``, ``learned``).
+
+    Raises:
+        RecipeError: No ``=``, an empty key part, or a value that is not YAML.
+    """
+    where = f"--set {item}"
+    key, sep, raw = item.partition("=")
+    parts = key.strip().split(".")
+    if not sep or not all(p.strip() for p in parts):
+        raise RecipeError(
+            where, [("<override>", "expected KEY=VALUE with a dotted KEY, e.g. bos.2.timeout_s=20")]
+        )
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise RecipeError(where, [("<override>", f"the value is not YAML: {exc}")]) from None
+    if value is None:
+        raise RecipeError(where, [("<override>", "the value is empty")])
+    path: list[str | int] = [int(p) if p.strip().lstrip("-").isdigit() else p.strip() for p in parts]
+    return path, as_json_types(value)
+
+
+def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recipe, str]:
+    """The recipe ``text`` with ``--set KEY=VALUE`` overrides applied, validated, and its new YAML.
+
+    A missing mapping key is created (the models reject unknown fields by name); a list index
+    must exist. Without overrides the text is returned unchanged (comments kept).
+
+    Raises:
+        RecipeError: A malformed override, a path through a non-container or past a list's end,
+            or an overridden recipe that does not validate (named with the overrides).
+    """
+    if not overrides:
+        return parse_recipe(text, source), text
+    _root, data = compose_yaml(text, source)
+    for item in overrides:
+        path, value = parse_override(item)
+        node: object = data
+        for depth, part in enumerate(path):
+            last = depth == len(path) - 1
+            here = ".".join(map(str, path[:depth])) or "<recipe>"
+            if isinstance(node, dict) and isinstance(part, str):
+                if last:
+                    node[part] = value
+                else:
+                    node = node.setdefault(part, {})
+            elif isinstance(node, list) and isinstance(part, int):
+                if not -len(node) <= part < len(node):
+                    raise RecipeError(
+                        f"{source} with --set {item}", [(here, f"has {len(node)} items; no item {part}")]
+                    )
+                if last:
+                    node[part] = value
+                else:
+                    node = node[part]
+            else:
+                kind = "a list (use an index)" if isinstance(node, list) else f"a {type(node).__name__}"
+                raise RecipeError(
+                    f"{source} with --set {item}", [(here, f"is {kind}; cannot set {part!r} in it")]
+                )
+    new_text = f"# {source} with " + " ".join(f"--set {o}" for o in overrides) + "\n"
+    new_text += yaml.safe_dump(data, sort_keys=False)
+    return parse_recipe(new_text, f"{source} with " + ", ".join(overrides)), new_text
+
+
+def _shipped_dir(folder: str) -> Path:
+    """A folder shipped with blendctl (``recipes``, ``models``): where the installed package holds it.
+
+    A wheel carries the repository's top-level ``recipes/`` and ``models/`` inside the package
+    (``blendctl/recipes``, pyproject's package-dir); a source checkout or an editable install has
+    them beside the package. If neither exists, the wheel's place is returned, so that a message
+    names where they should have been.
+    """
+    package = Path(__file__).resolve().parents[1]  # blendctl/, above this package
+    candidates = (package / folder, package.parent / folder)
+    return next((c for c in candidates if c.is_dir()), candidates[0])
+
+
+def recipes_dir() -> Path:
+    """Folder of the shipped recipes (the repository's ``recipes/``; inside the package once installed)."""
+    return _shipped_dir("recipes")
+
+
+def models_dir() -> Path:
+    """Folder of the shipped detector models (``*.safetensors``, ``*.json`` sidecars), as recipes_dir."""
+    return _shipped_dir("models")
+
+
+def resolve_process(process: str) -> Path:
+    """Map a process name (``usb``) or a path to a recipe file (a shipped name wins over a folder)."""
+    p = Path(process)
+    if p.is_file() or p.suffix in (".yaml", ".yml"):
+        return p
+    folder = recipes_dir()
+    candidate = folder / f"{process}.yaml"
+    if candidate.is_file():
+        return candidate
+    if p.exists():
+        return p
+    known = ", ".join(sorted(f.stem for f in folder.glob("*.yaml")))
+    if not known:
+        state = "holds no *.yaml file" if folder.is_dir() else "does not exist"
+        what = f"no such process or file, and no recipe is shipped: {folder} {state} (incomplete install?)"
+        raise RecipeError(process, [("<process>", what)])
+    raise RecipeError(process, [("<process>", f"no such process or file; shipped processes are: {known}")])

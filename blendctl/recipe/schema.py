@@ -1,0 +1,591 @@
+"""The recipe schema: pydantic models that are the one source of truth for a process.
+
+A recipe names a tool and a fixture, where the fixture may stand (execution positions A and
+B of the paper, training positions that differ from both), and the ordered basic operations
+(BOs) of Table I with their UFIC gains, references and termination. Everything is checked
+at validation (``extra="forbid"``, cross-field validators), so a recipe that validates is a
+recipe that can run. Reading YAML and explaining its errors is :mod:`blendctl.recipe.loading`.
+
+Imports nothing heavy (pydantic only): ``blendctl validate`` never touches MuJoCo or torch.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic_core import PydanticCustomError
+
+from blendctl.vocabulary import MODEL_FOR_KIND
+
+Vec3 = tuple[float, float, float]
+Vec6 = tuple[float, float, float, float, float, float]
+
+
+class _Strict(BaseModel):
+    # NaN and inf are never a meaningful gain, threshold or duration.
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _field_error(field: str, reason: str) -> PydanticCustomError:
+    """A cross-field error that names the sub-field at fault.
+
+    Args:
+        field: Dotted path relative to the model that raises it (``termination.learned.model``);
+            :func:`~blendctl.recipe.loading.parse_recipe` appends it to the error's location.
+        reason: What is wrong, in words.
+    """
+    return PydanticCustomError("recipe_field", "{field}: {reason}", {"field": field, "reason": reason})
+
+
+def _positive(values: tuple[float, ...], what: str, allow_zero: bool = True) -> None:
+    for v in values:
+        if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+            raise ValueError(
+                f"{what} must be {'non-negative' if allow_zero else 'positive'} and finite, got {v}"
+            )
+
+
+class Gains(_Strict):
+    """UFIC gains of one BO: impedance (4) and force control (5)."""
+
+    stiffness: Vec6 = Field(
+        description="Diagonal of K_C: translational [N/m] x, y, z, then rotational [Nm/rad] about x, y, z."
+    )
+    damping: Literal["critical"] | Vec6 = Field(
+        "critical",
+        description="D_C: 'critical' for D_ii = 2 zeta sqrt(Lambda_ii K_ii) per axis, or an explicit "
+        "diagonal [Ns/m, Nms/rad].",
+    )
+    damping_ratio: float = Field(1.0, gt=0, le=5, description="zeta of critical damping [-].")
+    min_damping: Vec6 = Field(
+        (0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+        description="Floor on each D_ii [Ns/m, Nms/rad], for axes whose stiffness is zero.",
+    )
+    force_p: float = Field(0.5, ge=0, description="K_p of (5), times the identity [-].")
+    force_i: float = Field(0.5, ge=0, description="K_i of (5), times the identity [1/s].")
+    force_integral_limit: float = Field(
+        20.0, gt=0, description="Anti-windup bound on |K_i * integral of the force error| per axis [N, Nm]."
+    )
+
+    @field_validator("stiffness")
+    @classmethod
+    def _stiffness_non_negative(cls, v: Vec6) -> Vec6:
+        _positive(v, "stiffness")
+        return v
+
+    @field_validator("damping")
+    @classmethod
+    def _damping_non_negative(cls, v: Literal["critical"] | Vec6) -> Literal["critical"] | Vec6:
+        if not isinstance(v, str):
+            _positive(v, "damping")
+        return v
+
+    @field_validator("min_damping")
+    @classmethod
+    def _min_damping_non_negative(cls, v: Vec6) -> Vec6:
+        _positive(v, "min_damping")
+        return v
+
+
+class LearnedTermination(_Strict):
+    """Table II: BiLSTM model, threshold delta and moving-average size k."""
+
+    model: str = Field(description="Table II model name, e.g. 'establish_contact'.")
+    threshold: float = Field(description="delta in (0, 1): switch when the moving average exceeds it [-].")
+    moving_average: int = Field(ge=1, description="k: number of recent detector outputs averaged [-].")
+
+    @field_validator("threshold")
+    @classmethod
+    def _in_unit_interval(cls, v: float) -> float:
+        if not 0.0 < v < 1.0:
+            raise ValueError(f"threshold must lie in (0, 1), got {v}")
+        return v
+
+
+Axis = Literal["x", "y", "z", "xy", "xyz"]
+
+
+class PositionThreshold(_Strict):
+    """Baseline switching condition: a tool-tip coordinate crosses a threshold (hard switch)."""
+
+    axis: Axis = Field(description="Coordinates compared; 'xy'/'xyz' compare the Euclidean norm.")
+    relative_to: Literal["position", "target"] = Field(
+        "position",
+        description="Origin of the comparison: the believed execution position, or this BO's own target.",
+    )
+    op: Literal["below", "above"] = Field(description="Switch when the coordinate is below/above value_m.")
+    value_m: float = Field(description="Threshold [m] (signed for single axes, a norm for 'xy'/'xyz').")
+
+
+class PoseReached(_Strict):
+    """Recipe condition for BOs without a model: the tool tip has arrived at the BO's target."""
+
+    kind: Literal["pose_reached"] = Field("pose_reached", description="Condition kind; picks this model.")
+    tolerance_m: float = Field(
+        0.002,
+        gt=0,
+        description="Position error bound [m]: the 3D distance, or the xy one with tolerance_z_m.",
+    )
+    tolerance_z_m: float | None = Field(
+        None,
+        gt=0,
+        description="Separate bound on the height error [m] (None: tolerance_m bounds the 3D distance). "
+        "For BOs whose next step needs lateral precision but tolerates the height sag of a tool-load "
+        "model error.",
+    )
+    tolerance_rad: float = Field(0.05, gt=0, description="Orientation error bound [rad].")
+    max_speed_m_s: float = Field(0.01, gt=0, description="Tool-tip speed bound [m/s].")
+
+
+class RisenAbove(_Strict):
+    """Recipe condition: the tool tip is higher than ``height_m`` above the execution position."""
+
+    kind: Literal["risen_above"] = Field("risen_above", description="Condition kind; picks this model.")
+    height_m: float = Field(gt=0, description="Height above the believed position [m].")
+
+
+class Settled(_Strict):
+    """Recipe condition: the BO has run ``duration_s`` and the tool tip speed is below a bound."""
+
+    kind: Literal["settled"] = Field("settled", description="Condition kind; picks this model.")
+    duration_s: float = Field(gt=0, description="Minimum time in the BO [s].")
+    max_speed_m_s: float = Field(0.005, gt=0, description="Tool-tip speed bound [m/s].")
+
+
+Condition = Annotated[PoseReached | RisenAbove | Settled, Field(discriminator="kind")]
+
+
+class Termination(_Strict):
+    """When a BO is done, for each switching method."""
+
+    learned: LearnedTermination | None = Field(
+        None, description="Table II model (required for kinds that have one, forbidden otherwise)."
+    )
+    condition: Condition | None = Field(
+        None, description="Recipe condition for kinds without a Table II model."
+    )
+    baseline: PositionThreshold | None = Field(
+        None, description="The paper's baseline: position threshold, hard switch."
+    )
+
+
+class _BOBase(_Strict):
+    name: str | None = Field(None, description="Label shown in logs; defaults to the kind.")
+    gains: Gains = Field(description="UFIC gains (Table I).")
+    termination: Termination = Field(default_factory=Termination, description="When the BO is done.")
+    timeout_s: float = Field(gt=0, description="The run fails if the BO has not ended after this [s].")
+
+    @model_validator(mode="after")
+    def _termination_fits_kind(self) -> _BOBase:
+        # Table II decides which kinds end on a learned model; the others need a recipe condition.
+        kind = self.kind  # type: ignore[attr-defined]
+        model = MODEL_FOR_KIND[kind]
+        term = self.termination
+        with_model = ", ".join(k for k, m in MODEL_FOR_KIND.items() if m is not None)
+        if model is None:
+            if term.learned is not None:
+                raise _field_error(
+                    "termination.learned",
+                    f"kind {kind!r} has no Table II model (only {with_model} have one); remove "
+                    "termination.learned and end the BO with termination.condition",
+                )
+            if term.condition is None:
+                raise _field_error(
+                    "termination.condition",
+                    f"kind {kind!r} has no Table II model, so it needs termination.condition "
+                    "(kind: pose_reached, risen_above or settled)",
+                )
+        elif term.learned is None:
+            raise _field_error(
+                "termination.learned",
+                f"kind {kind!r} ends on its Table II model: add termination.learned with "
+                f"model: {model}, threshold and moving_average",
+            )
+        elif term.learned.model != model:
+            raise _field_error(
+                "termination.learned.model",
+                f"model {term.learned.model!r} does not exist for kind {kind!r}; "
+                f"its Table II model is {model!r}",
+            )
+        elif term.baseline is None:
+            raise _field_error(
+                "termination.baseline",
+                f"kind {kind!r} ends on a learned model, so the position-threshold baseline needs "
+                "termination.baseline (axis, relative_to, op, value_m) to end it",
+            )
+        return self
+
+    @property
+    def label(self) -> str:
+        """Name used in logs and tables."""
+        return self.name or self.kind  # type: ignore[attr-defined]
+
+
+class MoveToPose(_BOBase):
+    """BO1: smoothly reach a pose above the execution position (minimum-jerk reference)."""
+
+    kind: Literal["move_to_pose"] = Field(description="BO kind of Table I; picks this model.")
+    offset_m: Vec3 = Field(description="Target relative to the execution position, base frame [m].")
+    duration_s: float = Field(gt=0, description="Duration of the minimum-jerk trajectory [s].")
+
+
+class EstablishContact(_BOBase):
+    """BO2: advance along -z until the surface pushes back."""
+
+    kind: Literal["establish_contact"] = Field(description="BO kind of Table I; picks this model.")
+    approach_speed_m_s: float = Field(gt=0, description="Speed of the descending pose reference [m/s].")
+    max_travel_m: float = Field(gt=0, description="The reference stops this far below its start [m].")
+
+
+class _SpiralSearch(_BOBase):
+    force_n: float = Field(gt=0, description="Pressing force along -z during the search [N].")
+    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pressing force [s].")
+    pitch_m: float = Field(gt=0, description="Radial growth of the Archimedean spiral per turn [m].")
+    speed_m_s: float = Field(gt=0, description="Tangential speed of the spiral reference [m/s].")
+    max_radius_m: float = Field(gt=0, description="The spiral stops growing at this radius [m].")
+
+
+class FindSocket(_SpiralSearch):
+    """BO3: spiral search under contact for the USB socket."""
+
+    kind: Literal["find_socket"] = Field(description="BO kind of Table I; picks this model.")
+
+
+class FindHole(_SpiralSearch):
+    """BO4: spiral search under contact for the hole."""
+
+    kind: Literal["find_hole"] = Field(description="BO kind of Table I; picks this model.")
+
+
+class _Wiggle(_Strict):
+    amplitude_rad: float = Field(ge=0, description="Tilt amplitude about x and y [rad].")
+    frequency_hz: float = Field(gt=0, description="Wiggle frequency [Hz].")
+
+
+class FindScrew(_BOBase):
+    """BO5: align with the screw head by pressing on it."""
+
+    kind: Literal["find_screw"] = Field(description="BO kind of Table I; picks this model.")
+    force_n: float = Field(gt=0, description="Pressing force along -z [N].")
+    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pressing force [s].")
+
+
+class _PushIn(_BOBase):
+    force_n: float = Field(gt=0, description="Pushing force along -z [N].")
+    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pushing force [s].")
+    depth_m: float = Field(gt=0, description="Nominal depth of the reference below the position [m].")
+    wiggle: _Wiggle = Field(description="Orientation wiggle while pushing in.")
+
+
+class Insert(_PushIn):
+    """BO6: peg insertion with wiggling."""
+
+    kind: Literal["insert"] = Field(description="BO kind of Table I; picks this model.")
+
+
+class Screw(_BOBase):
+    """BO7: push-to-trigger screw-driving under constant downward force."""
+
+    kind: Literal["screw"] = Field(description="BO kind of Table I; picks this model.")
+    force_n: float = Field(gt=0, description="Pushing force along -z; the driver turns at >= 25 N [N].")
+    force_ramp_s: float = Field(0.2, gt=0, description="Ramp of the pushing force [s].")
+
+
+class Plug(_PushIn):
+    """BO8: force-driven plugging with wiggling."""
+
+    kind: Literal["plug"] = Field(description="BO kind of Table I; picks this model.")
+
+
+class Unplug(_BOBase):
+    """BO9: intermittent pulling force along +z."""
+
+    kind: Literal["unplug"] = Field(description="BO kind of Table I; picks this model.")
+    pull_force_n: float = Field(gt=0, description="Peak pulling force along +z [N].")
+    period_s: float = Field(gt=0, description="Period of the intermittent pull [s].")
+    duty: float = Field(gt=0, le=1, description="Fraction of each period the pull is on [-].")
+
+
+BO = Annotated[
+    MoveToPose | EstablishContact | FindSocket | FindHole | FindScrew | Insert | Screw | Plug | Unplug,
+    Field(discriminator="kind"),
+]
+
+
+class Pose(_Strict):
+    """A pose in the robot base frame: position [m] and the vector part of a unit quaternion.
+
+    The paper's x_A, x_B give three position numbers and three quaternion numbers whose
+    scalar part is about 0 (|v| ~ 1): the tool pointing down. We store (x, y, z, qx, qy, qz)
+    and normalise (qw, qx, qy, qz) with qw = sqrt(max(0, 1 - |v|^2)).
+    """
+
+    xyz_m: Vec3 = Field(description="Position of the fixture feature in the base frame [m].")
+    quat_xyz: Vec3 = Field(description="Vector part of the tool orientation quaternion [-].")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_six_numbers(cls, data: object) -> object:
+        if isinstance(data, (list, tuple)):
+            if len(data) != 6:
+                raise ValueError(f"a pose is 6 numbers [x, y, z, qx, qy, qz], got {len(data)}")
+            return {"xyz_m": tuple(data[:3]), "quat_xyz": tuple(data[3:])}
+        return data
+
+    @field_validator("quat_xyz")
+    @classmethod
+    def _normalisable(cls, v: Vec3) -> Vec3:
+        n = math.sqrt(sum(c * c for c in v))
+        if not math.isfinite(n) or n < 0.5 or n > 1.05:
+            raise ValueError(
+                f"quaternion vector part has norm {n:.3f}; expected about 1 (tool pointing down), "
+                "between 0.5 and 1.05 so that it can be normalised"
+            )
+        return v
+
+    def quaternion_wxyz(self) -> tuple[float, float, float, float]:
+        """Unit quaternion (w, x, y, z) of the tool orientation."""
+        x, y, z = self.quat_xyz
+        w = math.sqrt(max(0.0, 1.0 - (x * x + y * y + z * z)))
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        return (w / n, x / n, y / n, z / n)
+
+
+class Blending(_Strict):
+    """Sigmoid blending (14)-(19)."""
+
+    duration_s: float = Field(0.5, gt=0, description="T_blend of (14) [s].")
+    sharpness: float = Field(10.0, gt=0, description="l of (15) [-].")
+
+
+class Tank(_Strict):
+    """Energy tank (25)-(27)."""
+
+    initial_j: float = Field(1.0, gt=0, description="E_tank(0) [J]; the paper uses 1 J.")
+    cap_j: float | None = Field(
+        None, gt=0, description="Upper bound on E_tank [J]; None for no cap (the paper states none)."
+    )
+
+    @model_validator(mode="after")
+    def _cap_above_initial(self) -> Tank:
+        if self.cap_j is not None and self.cap_j < self.initial_j:
+            raise _field_error(
+                "cap_j", f"the cap ({self.cap_j} J) must be at least initial_j ({self.initial_j} J)"
+            )
+        return self
+
+
+class Noise(_Strict):
+    """Sensor noise, standard deviations of zero-mean Gaussian noise per sample."""
+
+    joint_position_rad: float = Field(0.0, ge=0, description="On each measured joint angle q [rad].")
+    joint_velocity_rad_s: float = Field(
+        0.0, ge=0, description="On each measured joint velocity q_dot [rad/s]."
+    )
+    joint_torque_nm: float = Field(0.02, ge=0, description="On each measured joint torque [Nm].")
+    wrench_force_n: float = Field(0.1, ge=0, description="On each estimated external force axis [N].")
+    wrench_torque_nm: float = Field(0.01, ge=0, description="On each estimated external torque axis [Nm].")
+
+
+class Randomisation(_Strict):
+    """Per-trial uncertainty drawn from the run's seed."""
+
+    fixture_offset_m: float = Field(
+        0.0, ge=0, description="Radius of the uniform disc the fixture's true xy offset is drawn from [m]."
+    )
+    fixture_height_m: float = Field(
+        0.0, ge=0, description="Half-width of the uniform range of the fixture's true height offset [m]."
+    )
+    fixture_yaw_rad: float = Field(
+        0.0,
+        ge=0,
+        le=0.5,
+        description="Half-width of the uniform range of the fixture's yaw error about base z [rad].",
+    )
+    fixture_tilt_rad: float = Field(
+        0.0,
+        ge=0,
+        le=0.1,
+        description="Largest tilt of the fixture's axis from vertical [rad]; the angle is uniform in "
+        "[0, this], about a horizontal axis of uniform direction.",
+    )
+    tool_length_m: float = Field(
+        0.0,
+        ge=0,
+        le=0.01,
+        description="Half-width of the uniform range of the tool-centre-point length error (true minus "
+        "modelled flange-to-tip length) [m].",
+    )
+    tool_mass_fraction: float = Field(
+        0.0,
+        ge=0,
+        lt=0.5,
+        description="Half-width of the uniform range of the relative tool-load mass error (true minus "
+        "modelled, over modelled) [-].",
+    )
+    tool_com_m: float = Field(
+        0.0,
+        ge=0,
+        le=0.05,
+        description="Half-width of the uniform range of the tool's centre-of-mass error along each "
+        "flange axis [m].",
+    )
+    retention_scale: tuple[float, float] = Field(
+        (1.0, 1.0),
+        description="Range of the factor on the fixture's retention springs (the USB socket's tabs); "
+        "fixtures without springs ignore it [-].",
+    )
+    friction: tuple[float, float] = Field(
+        (0.8, 1.0), description="Range of the sliding friction coefficient of tool-fixture contact [-]."
+    )
+    start_joint_spread_rad: float = Field(
+        0.02, ge=0, description="Half-width of the uniform spread added to each start joint angle [rad]."
+    )
+
+    @field_validator("friction", "retention_scale")
+    @classmethod
+    def _positive_range(cls, v: tuple[float, float]) -> tuple[float, float]:
+        lo, hi = v
+        if not 0 < lo <= hi:
+            raise ValueError(f"range must satisfy 0 < low <= high, got {list(v)}")
+        return v
+
+
+class Simulation(_Strict):
+    """Simulation and detector settings."""
+
+    dt_s: float = Field(0.001, gt=0, le=0.005, description="Control and physics step [s] (1 kHz).")
+    noise: Noise = Field(default_factory=Noise, description="Sensor noise.")
+    randomisation: Randomisation = Field(default_factory=Randomisation, description="Per-trial uncertainty.")
+    detector_every_n_steps: int = Field(
+        10, ge=1, description="The learned detector runs every N control steps [-]."
+    )
+    observer_gain_1_s: float = Field(
+        200.0, gt=0, description="Gain of the generalised-momentum observer of f_ext [1/s]."
+    )
+    tare_window_s: tuple[float, float] = Field(
+        (0.05, 0.25),
+        description="The f_ext estimate is tared: its mean over this window of the run (the robot "
+        "starting the move-to-pose in free space) is subtracted from the end of the window on, as a "
+        "cell zeroes its force sensing before a process; it removes the constant bias of the tool-load "
+        "model error [s].",
+    )
+    nullspace_stiffness_nm_rad: float = Field(
+        5.0, ge=0, description="Null-space posture stiffness towards the start configuration [Nm/rad]."
+    )
+    post_roll_s: float = Field(
+        0.5,
+        ge=0,
+        description="After the last BO ends the robot holds the pose it has this long [s] (no force "
+        "target, no motion); success is judged from the physical state at the end of this hold.",
+    )
+    hold_stiffness: Vec6 = Field(
+        (700.0, 700.0, 700.0, 50.0, 50.0, 50.0),
+        description="K_C of the post-roll hold, critically damped, no force control [N/m, Nm/rad] "
+        "(default: Table I's BO1).",
+    )
+    max_contact_force_n: float = Field(
+        150.0, gt=0, description="The run stops as a controller fault above this true contact force [N]."
+    )
+
+    @field_validator("tare_window_s")
+    @classmethod
+    def _tare_window(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if not 0 <= v[0] < v[1]:
+            raise ValueError(f"tare window must satisfy 0 <= start < end, got {list(v)}")
+        return v
+
+    @field_validator("hold_stiffness")
+    @classmethod
+    def _hold_stiffness_non_negative(cls, v: Vec6) -> Vec6:
+        _positive(v, "hold_stiffness")
+        return v
+
+
+class Positions(_Strict):
+    """Where the fixture stands: the paper's execution positions and training positions."""
+
+    A: Pose = Field(description="Execution position x_A of the paper.")
+    B: Pose = Field(description="Execution position x_B of the paper.")
+    training: dict[str, Pose] = Field(
+        default_factory=dict, description="Training positions, named; each must differ from A and B."
+    )
+    min_separation_m: float = Field(
+        0.02, gt=0, description="Training positions must be at least this far from A and B [m]."
+    )
+
+    @model_validator(mode="after")
+    def _training_differs(self) -> Positions:
+        # Training positions must differ from A and B (Sec. III.B), else results are not generalisation.
+        for name, pose in self.training.items():
+            if name in ("A", "B"):
+                raise _field_error(
+                    f"training.{name}",
+                    f"a training position may not be named {name!r} (A and B are the execution positions)",
+                )
+            for ref_name, ref in (("A", self.A), ("B", self.B)):
+                d = math.dist(pose.xyz_m, ref.xyz_m)
+                if d < self.min_separation_m:
+                    raise _field_error(
+                        f"training.{name}",
+                        f"training position {name!r} is {d * 1000:.1f} mm from {ref_name}; it must "
+                        f"differ by at least {self.min_separation_m * 1000:.0f} mm (min_separation_m)",
+                    )
+        return self
+
+    def get(self, name: str) -> Pose:
+        """The pose called ``name`` (A, B or a training position)."""
+        if name == "A":
+            return self.A
+        if name == "B":
+            return self.B
+        if name in self.training:
+            return self.training[name]
+        known = ", ".join(["A", "B", *self.training])
+        raise KeyError(f"unknown position {name!r}; this recipe has {known}")
+
+
+TOOLS_FOR_FIXTURE: dict[str, tuple[str, ...]] = {
+    "plate": ("peg_6mm", "peg_3mm", "usb_plug", "screwdriver", "screwdriver_hex6"),
+    "usb_socket": ("usb_plug",),
+    "peg_hole_6mm": ("peg_6mm",),
+    "peg_hole_3mm": ("peg_3mm",),
+    "screw_m4": ("screwdriver",),
+    "screw_m8": ("screwdriver_hex6",),
+}
+"""Tools that can serve each fixture (any tool can touch the plate)."""
+
+
+class Recipe(_Strict):
+    """A process: tool, fixture, positions and the BO sequence, with blending, tank and simulation."""
+
+    name: str = Field(description="Process name, e.g. 'usb'.")
+    description: str = Field("", description="One line for `blendctl recipes`.")
+    tool: Literal["peg_6mm", "peg_3mm", "usb_plug", "screwdriver", "screwdriver_hex6"] = Field(
+        description="Tool on the flange."
+    )
+    fixture: Literal["plate", "usb_socket", "peg_hole_6mm", "peg_hole_3mm", "screw_m4", "screw_m8"] = Field(
+        description="Fixture the process works on."
+    )
+    positions: Positions = Field(description="Execution and training positions.")
+    bos: list[BO] = Field(min_length=1, description="The BO sequence, executed in order.")
+    blending: Blending = Field(default_factory=Blending, description="Sigmoid blending (14)-(19).")
+    tank: Tank = Field(default_factory=Tank, description="Energy tank (25)-(27).")
+    simulation: Simulation = Field(default_factory=Simulation, description="Simulation settings.")
+
+    # Whether each BO's termination fits its kind is checked per BO (_BOBase._termination_fits_kind),
+    # so that errors name the field: bos.N.termination.learned.model.
+
+    @model_validator(mode="after")
+    def _tool_serves_fixture(self) -> Recipe:
+        # A plug on a screw or a 6 mm peg in the 3 mm hole loads and then cannot succeed: refuse it here.
+        tools = TOOLS_FOR_FIXTURE.get(self.fixture, ())
+        if self.tool not in tools:
+            raise _field_error(
+                "tool",
+                f"tool {self.tool!r} cannot serve fixture {self.fixture!r}; "
+                f"tools for {self.fixture}: {', '.join(tools) or 'none'}",
+            )
+        return self
