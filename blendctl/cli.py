@@ -1,15 +1,18 @@
 """The typer face of blendctl: parses, calls one function per command, prints. No logic here.
 
 Exit codes: 0 success, 1 a process ran and failed, 2 bad input (a message naming the file
-and the field, never a traceback), 130 interrupted.
+and the field, never a traceback), 130 interrupted. Every command turns errors into these in
+one place, :func:`_handled`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
 import time
+from collections.abc import Callable, Iterator
 from datetime import datetime
 from enum import StrEnum
 from pathlib import Path
@@ -21,6 +24,16 @@ from rich.markup import escape
 from rich.table import Table
 
 from blendctl.errors import BlendctlError
+from blendctl.vocabulary import (
+    CAMPAIGN_METHODS,
+    DEFAULT_CAMPAIGN_METHODS,
+    EVALUATION_POSITIONS,
+    EVALUATION_SEEDS,
+    PAPER_VARIANTS,
+    RECORD_SEED_BLOCKS,
+    TUNING_SEEDS,
+    Method,
+)
 
 if TYPE_CHECKING:
     from blendctl.experiments.campaign import CampaignState
@@ -36,21 +49,52 @@ err = Console(stderr=True)
 
 
 class Switch(StrEnum):
-    """Switching methods available on the command line."""
+    """Switching methods of ``run --switch`` (typer needs an Enum; the names are :class:`Method`'s)."""
 
-    learned = "learned"
-    oracle = "oracle"
-    baseline = "baseline"
+    learned = Method.LEARNED
+    oracle = Method.ORACLE
+    baseline = Method.BASELINE
 
 
-def _resumable_interrupt() -> typer.Exit:
-    err.print("[yellow]interrupted[/]: finished runs are kept; run the same command again to go on")
-    return typer.Exit(130)
+RESUMABLE = ": finished runs are kept; run the same command again to go on"
+"""What an interrupted ``record`` or ``campaign`` says after "interrupted"."""
 
 
 def _fail(exc: BlendctlError) -> typer.Exit:
     err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
     return typer.Exit(2)
+
+
+def _writing(what: str) -> Callable[[OSError], str]:
+    """The message of a failed write of ``what``: ``writing WHAT failed: <the OS error>``."""
+    return lambda exc: f"writing {what} failed: {exc}"
+
+
+@contextlib.contextmanager
+def _handled(
+    interrupted: str | None = None, oserror: Callable[[OSError], str] | None = None
+) -> Iterator[None]:
+    """Turn what a command's block raises into a message and an exit code: the one place for all.
+
+    A :class:`BlendctlError` prints ``error: <message>`` and exits 2. Ctrl-C prints
+    ``interrupted<interrupted>`` and exits 130, where the command says what an interrupt leaves
+    (else it passes on). An ``OSError`` prints ``error: <oserror(exc)>`` and exits 2, where the
+    command names what it was writing (else it passes on, as does anything else: a bug shows
+    its traceback).
+    """
+    try:
+        yield
+    except KeyboardInterrupt:
+        if interrupted is None:
+            raise
+        err.print(f"[yellow]interrupted[/]{interrupted}")
+        raise typer.Exit(130) from None
+    except BlendctlError as exc:
+        raise _fail(exc) from None
+    except OSError as exc:
+        if oserror is None:
+            raise
+        raise _fail(BlendctlError(oserror(exc))) from None
 
 
 @app.command()
@@ -139,47 +183,36 @@ def run(
 
     from blendctl.recipe import load_recipe, resolve_process
 
-    try:  # compiles the control kernels on a fresh install (seconds); Ctrl-C here is clean too
+    # compiles the control kernels on a fresh install (seconds); Ctrl-C here is clean too
+    with _handled(interrupted=" before any trial started"):
         from blendctl.executor import run_trial
-    except KeyboardInterrupt:
-        err.print("[yellow]interrupted[/] before any trial started")
-        raise typer.Exit(130) from None
 
-    try:
+    with _handled():
         path = resolve_process(process)
         recipe = load_recipe(path)
-        recipe.positions.get(pos)
-    except KeyError as exc:
-        raise _fail(BlendctlError(f"{process}: {exc.args[0]}")) from None
-    except BlendctlError as exc:
-        raise _fail(exc) from None
+        try:
+            recipe.positions.get(pos)
+        except KeyError as exc:
+            raise BlendctlError(f"{process}: {exc.args[0]}") from None
     text = path.read_text(encoding="utf-8")
     from blendctl.recipe import models_dir
-    from blendctl.switching.base import missing_models
+    from blendctl.switching.resolve import resolve_method
 
     model_dir = models or models_dir()
-    missing = missing_models(recipe, model_dir)
-    if switch is Switch.learned and missing:
-        raise _fail(
-            BlendctlError(
-                f"{recipe.name}: no trained model {', '.join(missing)} in {model_dir}; record, label and "
-                "train them (README: tactile memory), or choose --switch oracle or baseline"
-            )
-        )
-    if switch is None:
-        switch = Switch.oracle if missing else Switch.learned
-        if missing:
-            err.print(
-                f"note: no trained model {', '.join(missing)} in {model_dir}: using oracle switching",
-                highlight=False,
-                soft_wrap=True,
-            )
-    try:
-        (log_dir / recipe.name).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise _fail(
-            BlendctlError(f"--log-dir {log_dir}: cannot create a log folder ({exc.strerror})")
-        ) from None
+    remedy = (
+        "; record, label and train them (README: tactile memory), "
+        f"or choose --switch {Method.ORACLE} or {Method.BASELINE}"
+    )
+    with _handled():
+        choice = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy)
+    if choice.note is not None:
+        err.print(f"note: {choice.note}", highlight=False, soft_wrap=True)
+    method = choice.method.value
+    with _handled():
+        try:
+            (log_dir / recipe.name).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise BlendctlError(f"--log-dir {log_dir}: cannot create a log folder ({exc.strerror})") from None
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     horizon = sum(bo.timeout_s for bo in recipe.bos)
     results = []
@@ -191,35 +224,24 @@ def run(
         console=err,
         transient=as_json,
     )
-    try:
-        with progress:
-            for i in range(trials):
-                trial_seed = seed + i
-                task = progress.add_task(
-                    f"{recipe.name} {pos} {switch.value} seed {trial_seed}", total=horizon, bo=""
-                )
-                log_path = log_dir / recipe.name / f"{stamp}-{pos}-{switch.value}-s{trial_seed}.mcap"
+    interrupted = ": the current trial's log was closed with an 'interrupted' event"
+    with _handled(interrupted, _writing("the run log")), progress:  # OSError: e.g. a full disk
+        for i in range(trials):
+            trial_seed = seed + i
+            task = progress.add_task(f"{recipe.name} {pos} {method} seed {trial_seed}", total=horizon, bo="")
+            log_path = log_dir / recipe.name / f"{stamp}-{pos}-{method}-s{trial_seed}.mcap"
 
-                def report(t_s: float, bo: str, task: TaskID = task) -> None:
-                    progress.update(task, completed=t_s, bo=bo)
+            def report(t_s: float, bo: str, task: TaskID = task) -> None:
+                progress.update(task, completed=t_s, bo=bo)
 
-                result = run_trial(
-                    recipe, text, pos, switch.value, trial_seed, log_path, report, models_dir=model_dir
-                )
-                progress.update(task, completed=horizon, bo=result.reason)
-                results.append(result)
-                if as_json:
-                    sys.stdout.write(json.dumps(result.to_json()) + "\n")
-                    sys.stdout.flush()
-    except KeyboardInterrupt:
-        err.print("[yellow]interrupted[/]: the current trial's log was closed with an 'interrupted' event")
-        raise typer.Exit(130) from None
-    except BlendctlError as exc:
-        raise _fail(exc) from None
-    except OSError as exc:  # e.g. the disk filled up while logging
-        raise _fail(BlendctlError(f"writing the run log failed: {exc}")) from None
+            result = run_trial(recipe, text, pos, method, trial_seed, log_path, report, models_dir=model_dir)
+            progress.update(task, completed=horizon, bo=result.reason)
+            results.append(result)
+            if as_json:
+                sys.stdout.write(json.dumps(result.to_json()) + "\n")
+                sys.stdout.flush()
     if not as_json:
-        table = Table(title=f"{recipe.name} at {pos}, {switch.value} switching")
+        table = Table(title=f"{recipe.name} at {pos}, {method} switching")
         for col in ("seed", "outcome", "reason", "duration \\[s]", "tank min [J]", "log"):
             table.add_column(col)
         for r in results:
@@ -243,10 +265,11 @@ def record(
         int | None,
         typer.Option(
             "--seed-start",
-            help="First seed of every listed variant (default: each variant its own block: usb 1000, "
-            "peg-lt 2000, peg-ht 3000, screw-small 4000, screw-big 5000, touch 6000, another recipe one "
-            "derived from its name). Its 3 x --runs seeds may not meet the evaluation (1-10) or tuning "
-            "(101-105) seeds.",
+            help="First seed of every listed variant (default: each variant its own block: "
+            + ", ".join(f"{name} {start}" for name, start in RECORD_SEED_BLOCKS.items())
+            + ", another recipe one derived from its name). Its 3 x --runs seeds may not meet the "
+            f"evaluation ({EVALUATION_SEEDS.start}-{EVALUATION_SEEDS.stop - 1}) or tuning "
+            f"({TUNING_SEEDS.start}-{TUNING_SEEDS.stop - 1}) seeds.",
             show_default=False,
         ),
     ] = None,
@@ -311,15 +334,8 @@ def record(
                 soft_wrap=True,
             )
 
-    try:
-        with progress:
-            summaries = record_variants(variants, runs, out_dir, workers, seed_start, report)
-    except KeyboardInterrupt:
-        raise _resumable_interrupt() from None
-    except BlendctlError as exc:
-        raise _fail(exc) from None
-    except OSError as exc:
-        raise _fail(BlendctlError(f"writing the recorded logs under {out_dir} failed: {exc}")) from None
+    with _handled(RESUMABLE, _writing(f"the recorded logs under {out_dir}")), progress:
+        summaries = record_variants(variants, runs, out_dir, workers, seed_start, report)
     table = Table(title=f"recorded under {escape(str(out_dir))}")
     for col in ("variant", "successes", "attempts", "failed", "kept from before", "seeds"):
         table.add_column(col)
@@ -335,10 +351,8 @@ def inspect(log: Annotated[Path, typer.Argument(help="An MCAP run log.")]) -> No
     """Summarise a run log: metadata, events, outcome."""
     from blendctl.runlog import read_run, summarize
 
-    try:
+    with _handled():
         summary = summarize(read_run(log))
-    except BlendctlError as exc:
-        raise _fail(exc) from None
     table = Table(title=str(log), show_header=False)
     table.add_column("key")
     table.add_column("value")
@@ -430,16 +444,14 @@ def train(
             info += f"  held-out {s.val_loss:.4f}  early {s.early}  missed {s.misses}"
         progress.update(tasks[key], completed=s.epoch, total=s.max_epochs, info=info)
 
-    try:
-        with progress:
-            written = train_models(logs, out_dir, models or None, config, note=note, progress=on_epoch)
-    except KeyboardInterrupt:
-        err.print("[yellow]interrupted[/]: models finished before the interrupt were written")
-        raise typer.Exit(130) from None
-    except BlendctlError as exc:
-        raise _fail(exc) from None
-    except OSError as exc:
-        raise _fail(BlendctlError(f"--out {out_dir}: cannot write the model files ({exc})")) from None
+    with (
+        _handled(
+            ": models finished before the interrupt were written",
+            lambda exc: f"--out {out_dir}: cannot write the model files ({exc})",
+        ),
+        progress,
+    ):
+        written = train_models(logs, out_dir, models or None, config, note=note, progress=on_epoch)
 
     def ms(v: float | None) -> str:
         return "-" if v is None else f"{1e3 * v:.0f}"
@@ -451,26 +463,21 @@ def train(
     cols = ("model", "runs", "positions", "epoch (of)", "held-out loss", "fired", "early", "missed")
     for col in (*cols, "Δt median \\[ms]", "Δt p95 \\[ms]", "time \\[s]"):
         table.add_column(col, justify="left" if col == "model" else "right")
-    for _, side in written:
-        tr, det, val = side["training"], side["detector"], side["validation"]
-        data = side["training_data"]
-        loss = (
-            "-"
-            if val["loss"] is None
-            else f"{val['loss']:.3f}" + (" (chance!)" if val["near_chance"] else "")
-        )
+    for _, summary in written:
+        tr, det, val = summary.training, summary.detector, summary.validation
+        loss = "-" if val.loss is None else f"{val.loss:.3f}" + (" (chance!)" if val.near_chance else "")
         table.add_row(
-            side["model"],
-            str(data["selected_of"]),
-            str(len(data["positions"])),
-            f"{tr['chosen_epoch']} ({tr['epochs_run']})",
+            summary.model,
+            str(summary.training_data.selected_of),
+            str(len(summary.training_data.positions)),
+            f"{tr.chosen_epoch} ({tr.epochs_run})",
             loss,
-            f"{det['fired']}/{det['n_segments']}",
-            str(det["early"]),
-            str(det["misses"]),
-            ms(det["delay_median_s"]),
-            ms(det["delay_p95_s"]),
-            f"{tr['training_time_s']:.0f}",
+            f"{det.fired}/{det.n_segments}",
+            str(det.early),
+            str(det.misses),
+            ms(det.delay_median_s),
+            ms(det.delay_p95_s),
+            f"{tr.training_time_s:.0f}",
         )
     out.print(table)
     out.print(
@@ -492,10 +499,11 @@ def label(
 
     from blendctl.memory.label import error_stats, label_run, write_labels
     from blendctl.runlog import read_run
+    from blendctl.timeline import find_logs
 
     paths: list[Path] = []
     for p in logs:
-        paths += sorted(q for q in p.rglob("*.mcap") if q.is_file()) if p.is_dir() else [p]
+        paths += find_logs(p) if p.is_dir() else [p]
     if not paths:
         err.print("[bold red]error:[/] no *.mcap logs found", highlight=False, soft_wrap=True)
         raise typer.Exit(2)
@@ -574,10 +582,13 @@ def campaign(
     ] = None,
     positions: Annotated[
         str, typer.Option("--positions", help="Execution positions, comma-separated.")
-    ] = "A,B",
+    ] = ",".join(EVALUATION_POSITIONS),
     methods: Annotated[
-        str, typer.Option("--methods", help="Switching methods, comma-separated (learned, baseline, oracle).")
-    ] = "learned,baseline",
+        str,
+        typer.Option(
+            "--methods", help=f"Switching methods, comma-separated ({', '.join(CAMPAIGN_METHODS)})."
+        ),
+    ] = ",".join(DEFAULT_CAMPAIGN_METHODS),
     workers: Annotated[int, typer.Option("--workers", min=0, help="Worker processes (0: one per CPU).")] = 0,
     out_dir: Annotated[Path, typer.Option("--out", help="Campaign folder (logs, results).")] = Path(
         "logs/campaign"
@@ -616,7 +627,7 @@ def campaign(
         TimeRemainingColumn,
     )
 
-    from blendctl.experiments.campaign import PAPER_VARIANTS, CampaignSpec, parse_list, run_campaign
+    from blendctl.experiments.campaign import CampaignSpec, parse_list, run_campaign
 
     spec = CampaignSpec(
         variants=parse_list(variants) if variants else PAPER_VARIANTS,
@@ -656,15 +667,8 @@ def campaign(
                 soft_wrap=True,
             )
 
-    try:
-        with progress:
-            state = run_campaign(spec, out_dir, n_workers, backend, address, report)
-    except KeyboardInterrupt:
-        raise _resumable_interrupt() from None
-    except BlendctlError as exc:
-        raise _fail(exc) from None
-    except OSError as exc:
-        raise _fail(BlendctlError(f"writing the campaign folder {out_dir} failed: {exc}")) from None
+    with _handled(RESUMABLE, _writing(f"the campaign folder {out_dir}")), progress:
+        state = run_campaign(spec, out_dir, n_workers, backend, address, report)
     wall = time.monotonic() - state.started
     out.print(
         f"{state.done}/{state.total} runs done ({state.kept} kept from before), {state.successes} successes, "
@@ -679,20 +683,6 @@ def campaign(
             f"{len(state.errors)} runs raised; run the same command again to retry them", highlight=False
         )
         raise typer.Exit(1)
-
-
-def _rich_table(title: str, rows: list[dict[str, object]], columns: dict[str, str]) -> Table:
-    """A rich table of ``rows`` showing ``columns`` (key -> header), numbers right-aligned and rounded."""
-    table = Table(title=title)
-    for header in columns.values():
-        table.add_column(escape(header))
-    for row in rows:
-        cells = []
-        for key in columns:
-            v = row.get(key)
-            cells.append("-" if v is None else f"{v:.3g}" if isinstance(v, float) else escape(str(v)))
-        table.add_row(*cells)
-    return table
 
 
 @app.command()
@@ -715,7 +705,7 @@ def report(
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from blendctl.experiments.report import COLUMNS, SECTIONS, build_report, collect, write_report
+    from blendctl.experiments.report import build_report, collect, terminal_tables, write_report
 
     progress = Progress(
         TextColumn("reading logs"),
@@ -727,23 +717,15 @@ def report(
         disable=not err.is_terminal,
     )
     bar = progress.add_task("read", total=None)
-    try:
+    with _handled(oserror=_writing("the report")):
         with progress:
             coll = collect(folder, version, lambda i, n: progress.update(bar, completed=i, total=n))
         rep = build_report(coll)
         written = write_report(rep, out_dir or folder / "report", plots)
-    except BlendctlError as exc:
-        raise _fail(exc) from None
-    except OSError as exc:
-        raise _fail(BlendctlError(f"writing the report failed: {exc}")) from None
-    for name, title, _note in SECTIONS:
-        rows = getattr(rep, name)
-        if rows:
-            out.print(_rich_table(title, rows, COLUMNS[name]))
+    for table in terminal_tables(rep):
+        out.print(table)
     for s in rep.skipped:
-        err.print(
-            f"[yellow]skipped[/] {escape(s['log'])}: {escape(s['why'])}", highlight=False, soft_wrap=True
-        )
+        err.print(f"[yellow]skipped[/] {escape(s.log)}: {escape(s.why)}", highlight=False, soft_wrap=True)
     out.print(
         f"{rep.n_runs} runs of code version {escape(rep.code_version)} counted"
         + (f", {len(rep.skipped)} logs skipped" if rep.skipped else "")
@@ -762,10 +744,8 @@ def plot(
     from blendctl.experiments.plot import plot_run
 
     target = png or log.with_suffix(".png")
-    try:
+    with _handled():
         written = plot_run(log, target)
-    except BlendctlError as exc:
-        raise _fail(exc) from None
     out.print(f"wrote {escape(str(written))}", highlight=False, soft_wrap=True)
 
 

@@ -16,6 +16,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import pytest
@@ -134,34 +135,34 @@ def test_report_agrees_with_a_hand_count_of_the_result_files(reference: Path) ->
     # success per variant, position and method, with the Wilson score interval by its formula
     z = 1.959963984540054
     for row in rep.success:
-        group = [r for r in results if (r["position"], r["method"]) == (row["position"], row["method"])]
+        group = [r for r in results if (r["position"], r["method"]) == (row.position, row.method)]
         k, n = sum(r["success"] for r in group), len(group)
-        assert (row["successes"], row["n"]) == (k, n)
+        assert (row.successes, row.n) == (k, n)
         p = k / n
         centre, half = (p + z * z / (2 * n)), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-        assert row["ci_low"] == pytest.approx((centre - half) / (1 + z * z / n), abs=1e-9)
-        assert row["ci_high"] == pytest.approx((centre + half) / (1 + z * z / n), abs=1e-9)
+        assert row.ci_low == pytest.approx((centre - half) / (1 + z * z / n), abs=1e-9)
+        assert row.ci_high == pytest.approx((centre + half) / (1 + z * z / n), abs=1e-9)
     assert len(rep.success) == 6
     # completion time of successful runs per method (Table III), sample std
     for row in rep.completion:
-        times = [r["completion_time_s"] for r in results if r["method"] == row["method"] and r["success"]]
-        assert row["n_success"] == len(times)
+        times = [r["completion_time_s"] for r in results if r["method"] == row.method and r["success"]]
+        assert row.n_success == len(times)
         if times:
-            assert row["mean_s"] == pytest.approx(sum(times) / len(times))
+            assert row.mean_s == pytest.approx(sum(times) / len(times))
         if len(times) > 1:
             mean = sum(times) / len(times)
             std = math.sqrt(sum((t - mean) ** 2 for t in times) / (len(times) - 1))
-            assert row["std_s"] == pytest.approx(std)
+            assert row.std_s == pytest.approx(std)
     # tank minimum per run (Fig. 5)
     for row in rep.tank:
-        mins = [r["tank_min_j"] for r in results if r["method"] == row["method"]]
-        assert (row["min_j"], row["max_j"], row["n"]) == (
+        mins = [r["tank_min_j"] for r in results if r["method"] == row.method]
+        assert (row.min_j, row.max_j, row.n) == (
             pytest.approx(min(mins)),
             pytest.approx(max(mins)),
             4,  # 2 positions x 2 seeds
         )
     # failures by reason
-    counted = {(f["position"], f["method"], f["reason"]): f["count"] for f in rep.failures}
+    counted = {(f.position, f.method, f.reason): f.count for f in rep.failures}
     by_hand: dict[tuple[str, str, str], int] = {}
     for r in results:
         if not r["success"]:
@@ -178,19 +179,19 @@ def test_report_agrees_with_a_hand_count_of_the_result_files(reference: Path) ->
         for e in events:
             if e["kind"] == "bo_end" and e["bo"] == "establish_contact" and e["index"] in true_end:
                 delays.append(1e3 * (e["t_s"] - true_end[e["index"]]))
-    row = next(s for s in rep.switching if (s["method"], s["bo_kind"]) == ("learned", "establish_contact"))
-    assert row["decided_by"] == "model establish_contact"
-    decided = {(s["method"], s["bo_kind"]): s["decided_by"] for s in rep.switching}
+    row = next(s for s in rep.switching if (s.method, s.bo_kind) == ("learned", "establish_contact"))
+    assert row.decided_by == "model establish_contact"
+    decided = {(s.method, s.bo_kind): s.decided_by for s in rep.switching}
     assert decided[("oracle", "establish_contact")] == "ground truth"
     assert decided[("oracle", "move_to_pose")] == "recipe condition"  # no true end to switch on
     assert decided[("baseline", "move_to_pose")] == "position threshold"
-    assert row["n"] >= len(delays) > 0
-    assert row["min_ms"] == pytest.approx(min(delays)) and row["max_ms"] == pytest.approx(max(delays))
+    assert row.n >= len(delays) > 0
+    assert row.min_ms == pytest.approx(min(delays)) and row.max_ms == pytest.approx(max(delays))
     # the real-time factor: simulated over loop wall time, summed per method
     for row in rep.speed:
-        group = [r for r in results if r["method"] == row["method"]]
+        group = [r for r in results if r["method"] == row.method]
         rtf = sum(r["duration_s"] for r in group) / sum(r["loop_wall_s"] for r in group)
-        assert row["rtf_overall"] == pytest.approx(rtf, rel=1e-6)
+        assert row.rtf_overall == pytest.approx(rtf, rel=1e-6)
 
 
 def test_wilson_interval_is_the_specs() -> None:
@@ -333,7 +334,7 @@ def test_report_skips_and_names_corrupt_truncated_and_foreign_version_logs(
         assert "skipped" in line and why in line, (name, proc.stderr)
     assert f"{N_RUNS} runs of code version" in proc.stdout
     rep = json.loads((tmp_path / "rep" / "report.json").read_text())
-    assert rep["success"] == build_report(collect(reference)).success
+    assert rep["success"] == [asdict(r) for r in build_report(collect(reference)).success]
     assert len(rep["skipped"]) == 3
     assert "Skipped logs (3)" in (tmp_path / "rep" / "report.md").read_text()
 

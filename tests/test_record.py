@@ -23,13 +23,9 @@ from pathlib import Path
 import pytest
 from procs import alive, children
 
-from blendctl.experiments.campaign import EVALUATION_SEEDS, TUNING_SEEDS
 from blendctl.experiments.record import (
-    DERIVED_BLOCKS_START,
     MAX_ATTEMPTS_FACTOR,
     MAX_RUNS,
-    SEED_BLOCK_SIZE,
-    SEED_BLOCKS,
     check_seed_start,
     next_attempts,
     recorded,
@@ -37,6 +33,13 @@ from blendctl.experiments.record import (
 )
 from blendctl.recipe import apply_overrides, load_recipe, recipes_dir
 from blendctl.runlog import read_run
+from blendctl.vocabulary import (
+    EVALUATION_SEEDS,
+    RECORD_DERIVED_BLOCKS_START,
+    RECORD_SEED_BLOCKS,
+    SEED_BLOCK_SIZE,
+    TUNING_SEEDS,
+)
 
 NAME = "touch-tight"
 OVERRIDES = [f"name={NAME}", "simulation.randomisation.fixture_height_m=0.008", "bos.1.timeout_s=1.8"]
@@ -101,14 +104,15 @@ def test_recorded_waits_for_an_earlier_undecided_attempt() -> None:
 
 def test_every_variant_records_in_a_seed_block_of_its_own() -> None:
     shipped = {load_recipe(p).name for p in recipes_dir().glob("*.yaml")}
-    assert shipped <= set(SEED_BLOCKS), "a shipped process without its own seed block"
+    assert shipped <= set(RECORD_SEED_BLOCKS), "a shipped process without its own seed block"
     blocks = sorted(seed_block(name) for name in shipped | {NAME, "my-process"})
     assert len(set(blocks)) == len(blocks)
     for a, b in itertools.pairwise(blocks):
         assert b - a >= SEED_BLOCK_SIZE  # blocks never overlap
     assert SEED_BLOCK_SIZE >= MAX_ATTEMPTS_FACTOR * MAX_RUNS
     # another recipe's block comes from its name: the same on every machine and run
-    assert seed_block(NAME) == DERIVED_BLOCKS_START + SEED_BLOCK_SIZE * (zlib.crc32(NAME.encode()) % 1000)
+    derived = RECORD_DERIVED_BLOCKS_START + SEED_BLOCK_SIZE * (zlib.crc32(NAME.encode()) % 1000)
+    assert seed_block(NAME) == derived
     assert seed_block(NAME) == 507_000
     for start in blocks:
         check_seed_start(start, MAX_RUNS)  # none reaches an evaluation or tuning seed
@@ -143,7 +147,7 @@ def test_record_help_names_the_seed_blocks() -> None:
 
     command = typer.main.get_command(app).commands["record"]  # type: ignore[attr-defined]
     (option,) = [p for p in command.params if p.name == "seed_start"]
-    for name, start in SEED_BLOCKS.items():
+    for name, start in RECORD_SEED_BLOCKS.items():
         assert f"{name} {start}" in option.help
     assert f"{MAX_ATTEMPTS_FACTOR} x --runs" in option.help and "every listed variant" in option.help
 
@@ -255,7 +259,7 @@ def test_a_variant_that_keeps_failing_gives_up_and_the_others_finish(tmp_path: P
     assert f"(seeds {start}-{start + MAX_ATTEMPTS_FACTOR - 1})" in proc.stderr
     assert len((out / "hopeless" / "failed.jsonl").read_text().splitlines()) == MAX_ATTEMPTS_FACTOR
     assert not list((out / "hopeless").glob("*.mcap"))
-    assert [p.name for p in (out / "touch").glob("*.mcap")] == [f"T1-s{SEED_BLOCKS['touch']}.mcap"]
+    assert [p.name for p in (out / "touch").glob("*.mcap")] == [f"T1-s{RECORD_SEED_BLOCKS['touch']}.mcap"]
 
 
 def test_record_killed_mid_way_and_run_again_counts_nothing_twice(

@@ -67,7 +67,7 @@ def windows(tmp_path_factory: pytest.TempPathFactory) -> dict[str, list[np.ndarr
         run_trial(recipe, text, "T1", "oracle", 1000, log)
         run = read_run(log)
         pqm, t = run.fields["pqm"], run.t_s
-        current = current_from(run.events)
+        current = current_from(run)
         ends = {e["index"]: e["t_s"] for e in run.events if e["kind"] == "bo_end"}
         for index, bo in enumerate(recipe.bos):
             learned = bo.termination.learned

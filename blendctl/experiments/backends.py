@@ -1,6 +1,6 @@
 """Where a campaign's (and a record's) runs execute: a local process pool (default) or a Dask cluster.
 
-Both call :func:`execute` on a worker for each :class:`~blendctl.experiments.campaign.RunTask`
+Both call :func:`execute` on a worker for each :class:`~blendctl.experiments.tasks.RunTask`
 and hand back the result with the log's bytes, so workers need no shared file system and only
 the campaign's own process writes into its folder. A campaign submits all its runs at once
 (``Engine.run``); ``record`` decides what to run next from what finished (``Engine.stream``).
@@ -33,7 +33,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from blendctl.errors import BlendctlError
-from blendctl.experiments.campaign import BACKENDS, RunOutput, RunTask
+from blendctl.experiments.tasks import RunOutput, RunTask
+
+BACKENDS = ("local", "dask")
+"""Where runs execute: a process pool on this machine, or a Dask distributed cluster."""
 
 _prepared = False
 

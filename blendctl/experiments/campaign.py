@@ -10,10 +10,10 @@ into the campaign folder:
     OUT/runs/<variant>/<pos>-<method>-s<seed>.json   its result, written after the log
 
 A worker writes its log to a scratch file of its own and hands the bytes back with the result;
-the log and then the result are moved into place with ``os.replace``. A run counts as done
-when its result file exists and names this code version, so an interrupted campaign (Ctrl-C,
-a killed parent or worker) run again keeps what finished, redoes what had not (its log is
-overwritten) and counts nothing twice. Results from another code version are redone, so a
+the log and then the result are moved into place atomically (:func:`blendctl.files.write_atomic`).
+A run counts as done when its result file exists and names this code version, so an interrupted
+campaign (Ctrl-C, a killed parent or worker) run again keeps what finished, redoes what had not
+(its log is overwritten) and counts nothing twice. Results from another code version are redone, so a
 campaign folder never mixes versions. One campaign writes a folder at a time (``.lock``).
 """
 
@@ -31,25 +31,18 @@ from typing import Any
 from blendctl import code_version
 from blendctl import recipe as rc
 from blendctl.errors import BlendctlError
-from blendctl.experiments.locks import folder_lock, write_atomic
-
-PAPER_VARIANTS = ("usb", "peg-ht", "peg-lt", "screw-big", "screw-small")
-"""The paper's five process variants (Fig. 6, Fig. 7)."""
-
-METHODS = ("learned", "baseline", "oracle")
-"""Switching methods a campaign can compare."""
-
-DEFAULT_METHODS = ("learned", "baseline")
-"""The paper's comparison: tactile-memory blending against position thresholds."""
-
-EVALUATION_SEEDS = range(1, 11)
-"""The evaluation seeds: 10 trials per variant, position and method (Sec. III), the campaign's default."""
-
-TUNING_SEEDS = range(101, 106)
-"""The baseline's tuning seeds (``scripts/tune_baseline.py``): never evaluated, never recorded."""
-
-BACKENDS = ("local", "dask")
-"""Where runs execute: a process pool on this machine, or a Dask distributed cluster."""
+from blendctl.experiments.backends import BACKENDS, open_backend
+from blendctl.experiments.locks import folder_lock
+from blendctl.experiments.tasks import RunOutput, RunTask
+from blendctl.files import write_atomic
+from blendctl.vocabulary import (
+    CAMPAIGN_METHODS,
+    DEFAULT_CAMPAIGN_METHODS,
+    EVALUATION_POSITIONS,
+    EVALUATION_SEEDS,
+    PAPER_VARIANTS,
+    Method,
+)
 
 CAMPAIGN_FILE = "campaign.json"
 RUNS_DIR = "runs"
@@ -71,8 +64,8 @@ class CampaignSpec:
     """
 
     variants: tuple[str, ...] = PAPER_VARIANTS
-    positions: tuple[str, ...] = ("A", "B")
-    methods: tuple[str, ...] = DEFAULT_METHODS
+    positions: tuple[str, ...] = EVALUATION_POSITIONS
+    methods: tuple[str, ...] = DEFAULT_CAMPAIGN_METHODS
     trials: int = len(EVALUATION_SEEDS)
     seed_start: int = EVALUATION_SEEDS.start
     overrides: tuple[str, ...] = ()
@@ -82,35 +75,6 @@ class CampaignSpec:
     def seeds(self) -> list[int]:
         """The seed list every method runs on."""
         return list(range(self.seed_start, self.seed_start + self.trials))
-
-
-@dataclass(frozen=True)
-class RunTask:
-    """One run, as a worker gets it (plain data: it is pickled to the worker)."""
-
-    variant: str
-    position: str
-    method: str
-    seed: int
-    recipe_text: str
-    """The recipe YAML with the overrides applied (what the log records)."""
-    source: str
-    models_dir: str | None
-    metadata: dict[str, str] = field(default_factory=dict)
-    """Campaign entries added to the log's metadata (campaign id, overrides)."""
-
-    @property
-    def stem(self) -> str:
-        """File name of the run without suffix, unique within the variant's folder."""
-        return f"{self.position}-{self.method}-s{self.seed}"
-
-
-@dataclass(frozen=True)
-class RunOutput:
-    """What a worker hands back: the trial's result and its whole log file."""
-
-    result: dict[str, Any]
-    log_bytes: bytes
 
 
 @dataclass
@@ -156,10 +120,16 @@ def plan(spec: CampaignSpec) -> list[RunTask]:
             raise BlendctlError(f"--{name}: give at least one")
         if len(set(values)) != len(values):
             raise BlendctlError(f"--{name}: {', '.join(values)} names one twice")
-    unknown = [m for m in spec.methods if m not in METHODS]
+    unknown = [m for m in spec.methods if m not in CAMPAIGN_METHODS]
     if unknown:
-        raise BlendctlError(f"--methods: unknown {', '.join(unknown)}; choose from {', '.join(METHODS)}")
-    from blendctl.switching.base import missing_models  # light: imports no torch
+        raise BlendctlError(
+            f"--methods: unknown {', '.join(unknown)}; choose from {', '.join(CAMPAIGN_METHODS)}"
+        )
+    # Here, not at the top: it loads the control kernels (numba), which a report never needs.
+    from blendctl.switching.resolve import resolve_method
+
+    learned = Method.LEARNED
+    remedy = f" for --methods {learned}; train them (README: tactile memory) or leave {learned} out"
 
     models = Path(spec.models_dir) if spec.models_dir else rc.models_dir()
     meta = {"overrides": json.dumps(list(spec.overrides))}
@@ -177,13 +147,8 @@ def plan(spec: CampaignSpec) -> list[RunTask]:
                 recipe.positions.get(pos)
             except KeyError as exc:
                 raise BlendctlError(f"{recipe.name}: {exc.args[0]}") from None
-        if "learned" in spec.methods:
-            missing = missing_models(recipe, models)
-            if missing:
-                raise BlendctlError(
-                    f"{recipe.name}: no trained model {', '.join(missing)} in {models} for --methods "
-                    "learned; train them (README: tactile memory) or leave learned out"
-                )
+        for method in spec.methods:  # refuses learned without its models, before anything runs
+            resolve_method(recipe, Method(method), models, remedy)
         for pos in spec.positions:
             for method in spec.methods:
                 for seed in spec.seeds:
@@ -279,8 +244,6 @@ def run_campaign(
         BlendctlError: Bad spec, an unusable folder, or a backend that cannot start.
         KeyboardInterrupt: Ctrl-C; finished runs are kept, running ones are stopped.
     """
-    from blendctl.experiments.backends import open_backend
-
     if backend not in BACKENDS:
         raise BlendctlError(f"--backend: unknown {backend!r}; choose from {', '.join(BACKENDS)}")
     if address is not None and backend == "local":

@@ -1,10 +1,9 @@
-"""File-system safety shared by the long commands (record, campaign): folder locks, atomic writes."""
+"""The folder lock shared by the long commands (record, campaign); atomic writes: :mod:`blendctl.files`."""
 
 from __future__ import annotations
 
 import contextlib
 import fcntl
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -24,17 +23,3 @@ def folder_lock(folder: Path, command: str) -> Iterator[None]:
         except BlockingIOError:
             raise BlendctlError(f"{folder}: another `{command}` is writing here; wait for it") from None
         yield
-
-
-def write_atomic(path: Path, data: bytes, scratch: Path) -> None:
-    """Write ``data`` to ``path`` so that it is either absent, as before, or whole (``os.replace``).
-
-    ``scratch`` must be on the same file system as ``path`` (the temporary file is moved).
-    """
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = scratch / f"{path.parent.name}-{path.name}.{os.getpid()}.tmp"
-    with tmp.open("wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)

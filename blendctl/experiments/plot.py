@@ -9,10 +9,11 @@ d) the energy tank E_tank of (25), with the zero line and its minimum (Fig. 5);
 e) only for runs with a detector: its raw output y_hat, the moving average of Table II and the
    BO's threshold delta, (10)-(13).
 
-Every panel carries the same marks: BO boundaries (``bo_start``, ``blend_start``,
-``blend_end``) as thin grey lines with the blends shaded, each BO's switching decision
-(``bo_end``: the detector's fire for learned switching, else the switch) and the ground-truth
-BO ends (``true_end``), and the post-roll hold shaded after ``process_end``.
+Every panel carries the same marks, from the log's BO timeline (:mod:`blendctl.timeline`): BO
+boundaries (``bo_start``, ``blend_start``, ``blend_end``) as thin grey lines with the blends
+shaded, each BO's switching decision (``bo_end``: the detector's fire for learned switching, else
+the switch) and the ground-truth BO ends (``true_end``), and the post-roll hold shaded after
+``process_end``.
 
 Lines are min/max decimated to at most ``max_points`` points: every bucket of samples keeps
 its smallest and largest value (and a NaN if it holds one), so spikes (a contact onset in E_KE,
@@ -34,10 +35,11 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
-from blendctl.control.pqm import PQM_NAMES
-from blendctl.errors import BlendctlError, LogError, RecipeError
-from blendctl.recipe import parse_recipe
+from blendctl.errors import BlendctlError, LogError
+from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog, read_run
+from blendctl.timeline import BOSpan, bo_timeline, process_end_s, run_recipe
+from blendctl.vocabulary import PQM_NAMES, EventKind, Method, Outcome
 
 WIDTH_IN = 11.0
 """Figure width [in]."""
@@ -112,7 +114,7 @@ def run_title(run: RunLog) -> str:
     else:
         reason = str(out.get("reason", ""))
         verdict = out["kind"] if reason in ("", out["kind"]) else f"{out['kind']}: {reason}"
-        if out["kind"] != "success" and out.get("detail"):
+        if out["kind"] != Outcome.SUCCESS and out.get("detail"):
             verdict += f" ({out['detail']})"
         if run.truncated:
             verdict += " [TRUNCATED log]"
@@ -133,18 +135,21 @@ def plot_run(log: RunLog | Path | str, out_png: Path, *, max_points: int = 4000)
         ``out_png``.
 
     Raises:
-        LogError: The file is not a readable run log, has no steps, or lacks the ``pqm``,
-            ``weights`` or ``tank`` fields (or has them in the wrong width).
+        LogError: The file is not a readable run log, has no steps, lacks the ``pqm``,
+            ``weights`` or ``tank`` fields (or has them in the wrong width), or holds no recipe
+            that validates (:func:`blendctl.timeline.run_recipe`).
         BlendctlError: ``max_points`` is below 100, or the PNG cannot be written.
     """
     if max_points < 100:
         raise BlendctlError(f"max_points must be at least 100, got {max_points}")
     run = log if isinstance(log, RunLog) else read_run(Path(log), allow_truncated=True)
     _check(run)
+    recipe = run_recipe(run)
+    timeline = bo_timeline(run)
     out_png = Path(out_png)
     t = run.t_s
     n_bos = run.fields["weights"].shape[1]
-    labels = run.metadata.get("bo_labels", "").split(",")
+    labels = [s.label for s in timeline]
     if len(labels) != n_bos or not all(labels):
         labels = [f"BO {i}" for i in range(n_bos)]
     detector = run.fields.get("detector")
@@ -177,10 +182,10 @@ def plot_run(log: RunLog | Path | str, out_png: Path, *, max_points: int = 4000)
     _tank_panel(axes[3], t, run.fields["tank"][:, 0], line)
     # e) the detector (10)-(13), learned switching only
     if detector is not None and has_detector:
-        _detector_panel(axes[4], run, detector, line)
+        _detector_panel(axes[4], run, recipe, detector, line)
 
-    fire = "detector fire" if run.metadata.get("method") == "learned" else "switch"
-    marks = _mark_events(axes, run, fire)
+    fire = "detector fire" if run.metadata.get("method") == Method.LEARNED else "switch"
+    marks = _mark_events(axes, run, timeline, fire)
     if marks:
         axes[1].legend(
             handles=marks,
@@ -227,12 +232,12 @@ def _check(run: RunLog) -> None:
         raise LogError(f"{where}: empty tank or weights field")
 
 
-def _detector_panel(ax: Axes, run: RunLog, detector: np.ndarray, line: _Line) -> None:
+def _detector_panel(ax: Axes, run: RunLog, recipe: Recipe, detector: np.ndarray, line: _Line) -> None:
     """Raw y_hat, its moving average and the current BO's threshold delta, (10)-(13), Table II."""
     line(ax, detector[:, 0], lw=2.4, color="0.65", label=r"raw $\hat y$")
     if detector.shape[1] >= 2:
         line(ax, detector[:, 1], lw=1.2, color="tab:purple", label="moving average")
-    threshold = _threshold_per_step(run, run.fields["weights"].shape[1])
+    threshold = _threshold_per_step(run, recipe, run.fields["weights"].shape[1])
     if threshold is not None:
         line(ax, threshold, lw=1.0, color="tab:red", ls="--", label=r"threshold $\delta$")
     ax.set_ylim(-0.05, 1.1)
@@ -266,20 +271,13 @@ def _tank_panel(ax: Axes, t: np.ndarray, energy_j: np.ndarray, line: _Line) -> N
     ax.plot([t[i]], [e_min], "o", ms=4, color="tab:blue")
 
 
-def _threshold_per_step(run: RunLog, n_bos: int) -> np.ndarray | None:
+def _threshold_per_step(run: RunLog, recipe: Recipe, n_bos: int) -> np.ndarray | None:
     """The current BO's detector threshold delta (Table II) per step, NaN where it has none.
 
-    Read from the recipe stored in the log's metadata; ``None`` if it is absent, does not
-    validate with this code version or does not fit the log.
+    Read from the log's recipe; ``None`` if the log has no ``active_bo`` field or the recipe
+    does not fit the log.
     """
-    text = run.metadata.get("recipe_yaml")
-    if not text or "active_bo" not in run.fields:
-        return None
-    try:
-        recipe = parse_recipe(text, "recipe_yaml of the log")
-    except RecipeError:
-        return None
-    if len(recipe.bos) != n_bos:
+    if "active_bo" not in run.fields or len(recipe.bos) != n_bos:
         return None
     by_bo = [bo.termination.learned.threshold if bo.termination.learned else math.nan for bo in recipe.bos]
     table = np.array([*by_bo, math.nan])  # index n_bos: the post-roll hold
@@ -288,34 +286,38 @@ def _threshold_per_step(run: RunLog, n_bos: int) -> np.ndarray | None:
     return table[idx]
 
 
-def _mark_events(axes: Sequence[Axes], run: RunLog, fire: str) -> list[Line2D | Patch]:
-    """Draw the event marks on every panel; return legend handles for the kinds present."""
+def _mark_events(
+    axes: Sequence[Axes], run: RunLog, timeline: Sequence[BOSpan], fire: str
+) -> list[Line2D | Patch]:
+    """Draw the BO timeline's marks on every panel; return legend handles for the kinds present."""
     t_end = float(run.t_s[-1])
     spans: list[tuple[float, float, dict[str, Any]]] = []
     lines: list[tuple[float, dict[str, Any]]] = []
-    blend_from: float | None = None
     seen: set[str] = set()
-    for ev in run.events:
-        kind, ts = ev.get("kind"), ev.get("t_s")
-        if not isinstance(kind, str) or not isinstance(ts, (int, float)) or not math.isfinite(ts):
+    for bo in timeline:
+        if bo.start_s is None:
             continue
-        ts = float(ts)
-        seen.add(kind)
-        if kind in ("bo_start", "blend_start", "blend_end"):
-            lines.append((ts, _BOUNDARY))
-            if kind == "blend_start":
-                blend_from = ts
-            elif kind == "blend_end" and blend_from is not None:
-                spans.append((blend_from, ts, _BLEND_SHADE))
-                blend_from = None
-        elif kind == "bo_end":
-            lines.append((ts, _SWITCH))
-        elif kind == "true_end":
-            lines.append((ts, _TRUE_END))
-        elif kind == "process_end":
-            spans.append((ts, t_end, _HOLD_SHADE))
-    if blend_from is not None:  # the log ends inside a blend
-        spans.append((blend_from, t_end, _BLEND_SHADE))
+        lines.append((bo.start_s, _BOUNDARY))  # its bo_start, or the blend_start into it
+        if bo.blended_in:
+            seen.add(EventKind.BLEND_START)
+            end_s = t_end if bo.current_s is None else bo.current_s  # the log may end inside a blend
+            if bo.current_s is not None:
+                lines.append((bo.current_s, _BOUNDARY))
+            spans.append((bo.start_s, end_s, _BLEND_SHADE))
+        else:
+            seen.add(EventKind.BO_START)
+        if bo.end_s is not None:
+            seen.add(EventKind.BO_END)
+            lines.append((bo.end_s, _SWITCH))
+    for bo in timeline:  # the truth may come late (after the switch): marked wherever it lies
+        if bo.true_end_s is not None:
+            seen.add(EventKind.TRUE_END)
+            lines.append((bo.true_end_s, _TRUE_END))
+    hold_s = process_end_s(run)
+    if hold_s is not None:
+        seen.add(EventKind.PROCESS_END)
+        spans.append((hold_s, t_end, _HOLD_SHADE))
+    lines.sort(key=lambda mark: mark[0])  # in time order, as the events were logged
     for ax in axes:
         for a, b, style in spans:
             ax.axvspan(a, b, **style)
@@ -323,18 +325,18 @@ def _mark_events(axes: Sequence[Axes], run: RunLog, fire: str) -> list[Line2D | 
             ax.axvline(ts, **style)
     boundary = " / ".join(
         name
-        for name, kinds in (("BO start", {"bo_start"}), ("blend start, end", {"blend_start", "blend_end"}))
-        if kinds & seen
+        for name, kind in (("BO start", EventKind.BO_START), ("blend start, end", EventKind.BLEND_START))
+        if kind in seen
     )
     handles: list[Line2D | Patch] = []
     if boundary:
         handles.append(Line2D([], [], **_BOUNDARY, label=boundary))
-    if "blend_start" in seen:
+    if EventKind.BLEND_START in seen:
         handles.append(Patch(**_BLEND_SHADE, label="blend"))
-    if "bo_end" in seen:
+    if EventKind.BO_END in seen:
         handles.append(Line2D([], [], **_SWITCH, label=fire))
-    if "true_end" in seen:
+    if EventKind.TRUE_END in seen:
         handles.append(Line2D([], [], **_TRUE_END, label="true BO end"))
-    if "process_end" in seen:
+    if EventKind.PROCESS_END in seen:
         handles.append(Patch(**_HOLD_SHADE, label="post-roll hold"))
     return handles

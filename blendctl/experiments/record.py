@@ -13,8 +13,8 @@ many run as could still be needed (:func:`next_attempts`), and a variant is done
 undecided attempt comes before its N-th success (:func:`recorded`). After
 ``MAX_ATTEMPTS_FACTOR * N`` attempts with fewer successes it gives up.
 
-Workers hand each log back as bytes; only this process writes the folders, every file by
-``os.replace``:
+Workers hand each log back as bytes; only this process writes the folders, every file
+atomically (:func:`blendctl.files.write_atomic`):
 
     OUT/VARIANT/POS-sSEED.mcap           a success
     OUT/VARIANT/failed/POS-sSEED.mcap    a failure's log; then its note in OUT/VARIANT/failed.jsonl
@@ -39,27 +39,24 @@ from typing import Any
 
 from blendctl import recipe as rc
 from blendctl.errors import BlendctlError
-from blendctl.experiments.campaign import EVALUATION_SEEDS, TUNING_SEEDS, RunOutput, RunTask
-from blendctl.experiments.locks import folder_lock, write_atomic
+from blendctl.experiments.backends import open_backend
+from blendctl.experiments.locks import folder_lock
+from blendctl.experiments.tasks import RunOutput, RunTask
+from blendctl.files import write_atomic
+from blendctl.vocabulary import (
+    EVALUATION_SEEDS,
+    RECORD_DERIVED_BLOCKS_START,
+    RECORD_METHOD,
+    RECORD_SEED_BLOCKS,
+    SEED_BLOCK_SIZE,
+    TUNING_SEEDS,
+)
 
-METHOD = "delayed_oracle"
 MAX_ATTEMPTS_FACTOR = 3
 """Give up on a variant after this many attempts per requested success."""
 MAX_RUNS = 40
-"""Most successes one record asks for per variant (the trainer uses at most 40 runs per model)."""
-SEED_BLOCK_SIZE = 1000
-"""Seeds per variant block; more than a record can use (``MAX_ATTEMPTS_FACTOR * MAX_RUNS``)."""
-SEED_BLOCKS: dict[str, int] = {
-    "usb": 1000,
-    "peg-lt": 2000,
-    "peg-ht": 3000,
-    "screw-small": 4000,
-    "screw-big": 5000,
-    "touch": 6000,
-}
-"""First recording seed of each shipped process: one block of ``SEED_BLOCK_SIZE`` seeds each."""
-DERIVED_BLOCKS_START = 10_000
-"""First seed of the blocks of other recipes (:func:`seed_block`), above every shipped block."""
+"""Most successes one record asks for per variant (the trainer uses at most 40 runs per model);
+``MAX_ATTEMPTS_FACTOR * MAX_RUNS`` attempts fit one seed block (``SEED_BLOCK_SIZE``)."""
 FAILED_DIR = "failed"
 FAILED_LOG = "failed.jsonl"
 PARTIAL_DIR = ".partial"
@@ -68,13 +65,14 @@ PARTIAL_DIR = ".partial"
 def seed_block(name: str) -> int:
     """First recording seed of the process ``name``: its own block of ``SEED_BLOCK_SIZE`` seeds.
 
-    A shipped process has its block in :data:`SEED_BLOCKS`; another recipe's block is derived
-    from its name, the same on every machine and run (``crc32``; two such names share a block
-    with a chance of 1 in 1000).
+    A shipped process has its block in :data:`~blendctl.vocabulary.RECORD_SEED_BLOCKS`; another
+    recipe's block is derived from its name, the same on every machine and run (``crc32``; two
+    such names share a block with a chance of 1 in 1000), from
+    :data:`~blendctl.vocabulary.RECORD_DERIVED_BLOCKS_START` on.
     """
-    if name in SEED_BLOCKS:
-        return SEED_BLOCKS[name]
-    return DERIVED_BLOCKS_START + SEED_BLOCK_SIZE * (zlib.crc32(name.encode("utf-8")) % 1000)
+    if name in RECORD_SEED_BLOCKS:
+        return RECORD_SEED_BLOCKS[name]
+    return RECORD_DERIVED_BLOCKS_START + SEED_BLOCK_SIZE * (zlib.crc32(name.encode("utf-8")) % 1000)
 
 
 def check_seed_start(start: int, runs: int) -> None:
@@ -219,7 +217,9 @@ class _Variant:
 
     def task(self, i: int) -> RunTask:
         self.running.add(i)
-        return RunTask(self.name, self.position(i), METHOD, self.start + i, self.text, self.source, None)
+        return RunTask(
+            self.name, self.position(i), RECORD_METHOD, self.start + i, self.text, self.source, None
+        )
 
     def finish(self, task: RunTask, outcome: RunOutput | BaseException) -> str:
         """Store one finished attempt in the folder; return a line about it.
@@ -271,7 +271,7 @@ class _Variant:
 def _read_failures(path: Path) -> dict[tuple[str, int], dict[str, Any]]:
     """The noted failures by (position, seed), each once; a line that is no note is passed over.
 
-    The file is always rewritten whole (``os.replace``), so it holds no cut line of its own; an
+    The file is always rewritten whole (atomically), so it holds no cut line of its own; an
     older record appended to it and may have left one.
     """
     noted: dict[tuple[str, int], dict[str, Any]] = {}
@@ -333,8 +333,6 @@ def record_variants(
             record writing a folder, a run that raised, or a variant that gave up (too many failures).
         KeyboardInterrupt: Ctrl-C; finished runs are kept, running ones are stopped.
     """
-    from blendctl.experiments.backends import open_backend
-
     if workers < 1:
         raise BlendctlError(f"--workers must be at least 1, got {workers}")
     plans = _plan(variants, runs, out, seed_start)

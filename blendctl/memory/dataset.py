@@ -54,35 +54,24 @@ from typing import Any
 
 import numpy as np
 
-from blendctl.control.pqm import PQM_NAMES
-from blendctl.errors import BlendctlError, LogError, RecipeError
+from blendctl.errors import BlendctlError, LogError
 from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
-from blendctl.memory.model import INPUT_SIZE, MODEL_NAMES, WINDOW
-from blendctl.recipe import parse_recipe
+from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog, read_run
+from blendctl.timeline import BOSpan, bo_timeline, find_logs, run_dt_s, run_recipe
+from blendctl.vocabulary import (
+    EVALUATION_POSITIONS,
+    EVALUATION_SEEDS,
+    INPUT_SIZE,
+    MODEL_NAMES,
+    PQM_NAMES,
+    WINDOW,
+    Outcome,
+)
 
 MAX_RUNS_PER_MODEL = 40
 """Runs per model at most (paper Sec. III.A: "keeping the per-BO count below 40")."""
-
-EVALUATION_POSITIONS = frozenset({"A", "B"})
-"""Execution positions of the experiments: never used for training."""
-
-EVALUATION_SEEDS = frozenset(range(1, 11))
-"""Seeds of the experiments (SPEC): never used for training."""
-
-TABLE_II: dict[str, tuple[float, int]] = {
-    "establish_contact": (0.90, 2),
-    "find_hole": (0.90, 2),
-    "find_socket": (0.85, 3),
-    "plug": (0.80, 8),
-    "screw_driving": (0.90, 4),
-    "insert": (0.80, 8),
-}
-"""Table II: model -> (threshold delta, moving-average size k); used where a log has no recipe."""
-
-DEFAULT_DETECTOR_EVERY_N_STEPS = 10
-"""The recipe default of ``simulation.detector_every_n_steps``, for logs without a recipe."""
 
 
 class TrainingDataError(BlendctlError):
@@ -124,21 +113,23 @@ class Segment:
     on_arrival: bool = False
 
 
-def current_from(events: Sequence[dict[str, Any]]) -> dict[int, float]:
-    """Per BO index, the time from which it is the current BO (the policy's ``bo_started``):
-    the step after its blend in ended, or its ``bo_start`` after a hard switch."""
-    out: dict[int, float] = {}
-    pending: int | None = None
-    for ev in events:
-        kind = ev.get("kind")
-        if kind == "blend_start" and isinstance(ev.get("dst"), int):
-            pending = ev["dst"]
-        elif kind == "blend_end" and pending is not None:
-            out.setdefault(pending, float(ev["t_s"]) + 1e-3)
-            pending = None
-        elif kind == "bo_start" and isinstance(ev.get("index"), int):
-            out.setdefault(ev["index"], float(ev["t_s"]))
-    return out
+def current_from(run: RunLog) -> dict[int, float]:
+    """Per BO index, the time from which it is the current BO (the policy's ``bo_started``) [s]:
+    the step after its blend in ended (the loop hands it over once that step is logged, so
+    ``current_s`` plus the log's ``dt_s``), or its ``bo_start`` (the first BO, a hard switch).
+    BOs that never became current are absent.
+
+    Raises:
+        LogError: the log has no valid recipe or dt_s (:mod:`blendctl.timeline`).
+    """
+    return _current_times(bo_timeline(run), run_dt_s(run))
+
+
+def _current_times(spans: Sequence[BOSpan], dt_s: float) -> dict[int, float]:
+    """:func:`current_from` of a run's timeline and time step [s]."""
+    return {
+        s.index: s.current_s + dt_s if s.blended_in else s.current_s for s in spans if s.current_s is not None
+    }
 
 
 @dataclass(frozen=True)
@@ -154,6 +145,7 @@ class LabelledRun:
         segments: The labelled BOs that have a Table II model.
         detector_every_n_steps: The recipe's detector rate [steps].
         label_source: Who labelled it (the labels file's ``labeller``/``method``).
+        dt_s: The log's control step [s] (:func:`blendctl.timeline.run_dt_s`).
         goal_uncertainty_m: How far the true goal may lie from the believed one, from the
             log's recipe: (xy radius, +- height) [m] (see :func:`augment_goal`).
     """
@@ -168,6 +160,7 @@ class LabelledRun:
     segments: tuple[Segment, ...]
     detector_every_n_steps: int
     label_source: str
+    dt_s: float
     goal_uncertainty_m: tuple[float, float] = (0.0, 0.0)
     _padded: list[np.ndarray] = field(default_factory=list, repr=False, compare=False)
 
@@ -225,51 +218,36 @@ def read_labels(log: Path) -> tuple[str, list[BOLabel]]:
 # --- loading labelled runs -------------------------------------------------------------------
 
 
-def find_logs(folder: Path) -> list[Path]:
-    """MCAP logs under ``folder``, sorted; hidden folders (``.partial``) are left out."""
-    return sorted(
-        p
-        for p in folder.rglob("*.mcap")
-        if p.is_file() and not any(part.startswith(".") for part in p.relative_to(folder).parts)
-    )
+def _table_ii(recipe: Recipe, index: int, model: str, where: Path) -> tuple[float, int]:
+    """(delta, k) of BO ``index``, Table II's threshold and moving average, from the log's recipe."""
+    learned = recipe.bos[index].termination.learned if 0 <= index < len(recipe.bos) else None
+    if learned is None:
+        raise TrainingDataError(
+            f"{where}: BO {index} ({model}) has no termination.learned in the log's recipe"
+        )
+    return learned.threshold, learned.moving_average
 
 
-def _table_ii(recipe_yaml: str | None, index: int, model: str) -> tuple[float, int, int | None]:
-    """(delta, k, detector_every_n_steps) of BO ``index`` from the log's recipe, else Table II."""
-    delta, k = TABLE_II[model]
-    if recipe_yaml:
-        try:
-            r = parse_recipe(recipe_yaml, "<log recipe>")
-        except RecipeError:
-            return delta, k, None
-        learned = r.bos[index].termination.learned if 0 <= index < len(r.bos) else None
-        if learned is not None:
-            return learned.threshold, learned.moving_average, r.simulation.detector_every_n_steps
-        return delta, k, r.simulation.detector_every_n_steps
-    return delta, k, None
-
-
-def goal_uncertainty(recipe_yaml: str | None) -> tuple[float, float]:
+def goal_uncertainty(recipe: Recipe) -> tuple[float, float]:
     """(xy radius, +- height) [m] by which the true goal may differ from the believed one in
     the log's recipe: the fixture's offset, and its height plus the TCP length tolerance."""
-    if not recipe_yaml:
-        return 0.0, 0.0
-    try:
-        rand = parse_recipe(recipe_yaml, "<log recipe>").simulation.randomisation
-    except RecipeError:
-        return 0.0, 0.0
+    rand = recipe.simulation.randomisation
     return rand.fixture_offset_m, rand.fixture_height_m + rand.tool_length_m
 
 
 def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
     """Load one labelled run (PQMs, segments with their Table II parameters).
 
+    The BO timeline, the time step and the Table II parameters come from the log
+    (:mod:`blendctl.timeline`): its events, ``dt_s`` and recipe.
+
     Args:
         log: The MCAP log (its labels file lies beside it).
         run: The log already read (else it is read here).
 
     Raises:
-        LogError: the log or its labels file cannot be read, or the labels are stale.
+        LogError: the log or its labels file cannot be read, the labels are stale, or the log
+            holds no valid recipe.
         TrainingDataError: the labels do not fit the log.
     """
     if run is None:
@@ -278,16 +256,13 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         raise TrainingDataError(f"{log}: the log has no pqm field of {INPUT_SIZE} values")
     source, entries = read_labels(log)
     t_s = run.t_s
-    true_ends: dict[int, float] = {}
-    for ev in run.events:  # the first true end of each BO (later ones may follow in a hold)
-        if ev.get("kind") == "true_end" and isinstance(ev.get("index"), int):
-            true_ends.setdefault(ev["index"], float(ev["t_s"]))
-    current_s = current_from(run.events)
+    recipe = run_recipe(run)
+    spans = bo_timeline(run)
+    dt_s = run_dt_s(run)
+    current_s = _current_times(spans, dt_s)
+    half_dt = 0.5 * dt_s
     meta = run.metadata
-    recipe_yaml = meta.get("recipe_yaml")
-    every = None
     segments = []
-    half_dt = 0.5 * float(np.median(np.diff(t_s))) if len(t_s) > 1 else 5e-4
     for e in entries:
         if e.model not in MODEL_NAMES:
             continue
@@ -299,9 +274,11 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
                 f"{labels_path(log)}: BO {e.index} segment {e.segment_start_s}-{e.segment_end_s} s "
                 "lies outside the log"
             )
-        delta, k, n = _table_ii(recipe_yaml, e.index, e.model)
-        every = every or n
-        true_end = true_ends.get(e.index, e.true_end_s)
+        delta, k = _table_ii(recipe, e.index, e.model, labels_path(log))
+        # the first true end of each BO (later ones may follow in a hold), else the labels file's
+        true_end = spans[e.index].true_end_s
+        if true_end is None:
+            true_end = e.true_end_s
         current = start
         if e.index in current_s:
             current = min(max(start, int(np.searchsorted(t_s, current_s[e.index] - half_dt))), end)
@@ -331,16 +308,17 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         t_s=t_s,
         pqm=np.ascontiguousarray(run.fields["pqm"], dtype=np.float32),
         segments=tuple(segments),
-        detector_every_n_steps=int(every or DEFAULT_DETECTOR_EVERY_N_STEPS),
+        detector_every_n_steps=recipe.simulation.detector_every_n_steps,
         label_source=source,
-        goal_uncertainty_m=goal_uncertainty(recipe_yaml),
+        dt_s=dt_s,
+        goal_uncertainty_m=goal_uncertainty(recipe),
     )
 
 
 def unusable_reason(run: RunLog) -> str | None:
     """Why a run must not be trained on (outcome, position, seed), or ``None``."""
     outcome = run.outcome
-    if outcome is None or outcome.get("kind") != "success":
+    if outcome is None or outcome.get("kind") != Outcome.SUCCESS:
         return f"not a successful run ({outcome.get('kind') if outcome else 'no outcome'})"
     pos = run.metadata.get("position", "")
     if pos in EVALUATION_POSITIONS:
@@ -562,13 +540,12 @@ def draw_windows(
     """
     xs, ys = [], []
     for r in runs:
-        dt = float(np.median(np.diff(r.t_s))) if len(r.t_s) > 1 else 1e-3
         for s in r.segments_for(model):
             if not teaches(r, s):
                 if counts is not None:
                     counts[SHALLOW_ARRIVAL] = counts.get(SHALLOW_ARRIVAL, 0) + 1
                 continue
-            ends, kinds = window_ends(r, s, rng, sampling, dt)
+            ends, kinds = window_ends(r, s, rng, sampling, r.dt_s)
             w = r.windows(ends)
             xs.append(augment_goal(w, r.goal_uncertainty_m, rng) if augment else w)
             ys.append((ends >= s.label).astype(np.float32))

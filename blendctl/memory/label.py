@@ -9,13 +9,14 @@ simulator's ``true_end`` events, where a log has them, are read afterwards and o
 far each label lies from them; they never reach the labeller, nor does ``wrench_true``.
 
 Where to look. A BO's *segment* runs from when it became active (its ``bo_start``, or the
-``blend_start`` whose ``dst`` it is) to its ``bo_end``. Recorded with the delayed oracle, the
-true end lies inside, followed by 0.1-0.6 s of the same BO still running with its goal met.
+``blend_start`` whose ``dst`` it is) to its ``bo_end``, as :func:`blendctl.timeline.bo_timeline`
+reads them from the log. Recorded with the delayed oracle, the true end lies inside, followed
+by 0.1-0.6 s of the same BO still running with its goal met.
 While the BO blends in (0.5 s, until ``blend_end``) the previous BO's motion dies away, which
 is the largest change in most segments, so the search starts :data:`SETTLE_S` after the blend
 ends (the BO alone at full weight); a BO active without a blend is searched from its start.
 
-Channels per BO kind (:data:`CHANNELS`; PQM names of :data:`blendctl.control.pqm.PQM_NAMES`),
+Channels per BO kind (:data:`CHANNELS`; PQM names of :data:`blendctl.vocabulary.PQM_NAMES`),
 and what changes physically at that BO's end:
 
 * ``establish_contact``: ``fext_fz`` -- the tool lands: the estimated force along z jumps
@@ -74,20 +75,19 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import numpy as np
-import ruptures as rpt
 
-from blendctl.control.pqm import PQM_NAMES
-from blendctl.errors import BlendctlError, LogError
-from blendctl.recipe import MODEL_FOR_KIND, parse_recipe
+from blendctl.errors import LogError
+from blendctl.files import write_atomic
 from blendctl.runlog import RunLog
+from blendctl.timeline import BOSpan, bo_timeline, run_dt_s
+from blendctl.vocabulary import MODEL_FOR_KIND, PQM_NAMES, EventKind
 
 __all__ = [
     "CHANNELS",
@@ -226,7 +226,7 @@ class RunLabels:
                 "arrival_drop_m": ARRIVAL_DROP_M,
                 "decimation": DECIMATION,
                 "decimate_above": DECIMATE_ABOVE,
-                "ruptures": getattr(rpt, "__version__", "unknown"),
+                "ruptures": getattr(_ruptures(), "__version__", "unknown"),
             },
             "bos": bos,
         }
@@ -291,7 +291,7 @@ def _str(v: Any, where: str) -> str:
     return v
 
 
-# --- the run's BOs and their segments, from the events (never the truth) ----------------------
+# --- the run's BOs and their segments, from the timeline (never the truth) -------------------
 
 
 @dataclass(frozen=True)
@@ -303,54 +303,25 @@ class _Segment:
     end_s: float  # bo_end
 
 
-def _bo_kinds(run: RunLog, where: str) -> list[str]:
-    """BO kind per index: from the log's recipe, else from its ``bo_labels`` (label = kind)."""
-    text = run.metadata.get("recipe_yaml", "")
-    if text.strip():
-        try:
-            return [bo.kind for bo in parse_recipe(text, f"{where} (recipe_yaml)").bos]
-        except BlendctlError:
-            pass  # a recipe of an older schema: the labels may still name the kinds
-    labels = [s.strip() for s in run.metadata.get("bo_labels", "").split(",")]
-    return [s if s in MODEL_FOR_KIND else "" for s in labels]
-
-
-def _segments(run: RunLog, kinds: Sequence[str]) -> list[_Segment]:
-    """Segments of the BOs that became active and ended, from the log's BO events."""
-    start: dict[int, float] = {}
-    full: dict[int, float] = {}
-    end: dict[int, float] = {}
-    blending: int | None = None
-    for ev in run.events:
-        kind, t = ev.get("kind"), float(ev["t_s"])
-        if kind == "bo_start" and isinstance(ev.get("index"), int):
-            start.setdefault(ev["index"], t)
-            full.setdefault(ev["index"], t)
-        elif kind == "blend_start" and isinstance(ev.get("dst"), int):
-            blending = ev["dst"]
-            start.setdefault(blending, t)
-        elif kind == "blend_end" and blending is not None:
-            full.setdefault(blending, t)
-            blending = None
-        elif kind == "bo_end" and isinstance(ev.get("index"), int):
-            end.setdefault(ev["index"], t)
+def _segments(spans: Sequence[BOSpan]) -> list[_Segment]:
+    """Segments of the BOs with a Table II model that became active and ended."""
     segs = []
-    for k in sorted(start):
-        if k in end and 0 <= k < len(kinds) and end[k] > start[k]:
-            segs.append(_Segment(k, kinds[k], start[k], full.get(k, start[k]), end[k]))
+    for s in spans:
+        if s.kind in CHANNELS and s.start_s is not None and s.end_s is not None and s.end_s > s.start_s:
+            full_s = s.current_s if s.current_s is not None else s.start_s
+            segs.append(_Segment(s.index, s.kind, s.start_s, full_s, s.end_s))
     return segs
 
 
-def _true_ends(run: RunLog) -> dict[int, float]:
-    """The first ``true_end`` event of each BO (read after labelling, to measure it)."""
-    out: dict[int, float] = {}
-    for ev in run.events:
-        if ev.get("kind") == "true_end" and isinstance(ev.get("index"), int):
-            out.setdefault(ev["index"], float(ev["t_s"]))
-    return out
-
-
 # --- the change point ------------------------------------------------------------------------
+
+
+def _ruptures() -> ModuleType:
+    """The change-point library, imported on first use: it takes seconds to load (scipy), and
+    the readers of labels files (:mod:`blendctl.memory.dataset`) never search a change point."""
+    import ruptures
+
+    return ruptures
 
 
 def _standardised(x: np.ndarray) -> np.ndarray:
@@ -370,6 +341,7 @@ def change_point(signal: np.ndarray, min_size: int) -> int:
     Returns:
         Index of the first sample after the break, in ``[min_size, n - min_size]``.
     """
+    rpt = _ruptures()
     x = _standardised(np.asarray(signal, dtype=np.float64))
     n = len(x)
     if n <= DECIMATE_ABOVE:
@@ -444,14 +416,15 @@ def label_run(run: RunLog) -> RunLabels:
         raise LogError(f"{where}: no 'pqm' field of the {len(PQM_NAMES)} PQMs to label from")
     if run.n_steps < 2:
         raise LogError(f"{where}: {run.n_steps} steps, too few to label")
-    if not any(ev.get("kind") in ("bo_start", "blend_start", "bo_end") for ev in run.events):
-        raise LogError(f"{where}: no BO events (bo_start, blend_start, bo_end): nothing to label")
-    kinds = _bo_kinds(run, where)
-    segs = [s for s in _segments(run, kinds) if s.kind in CHANNELS]
+    bo_kinds = (EventKind.BO_START, EventKind.BLEND_START, EventKind.BO_END)
+    if not any(ev.get("kind") in bo_kinds for ev in run.events):
+        raise LogError(f"{where}: no BO events ({', '.join(bo_kinds)}): nothing to label")
+    spans = bo_timeline(run)
+    segs = _segments(spans)
     if not segs:
         with_model = ", ".join(sorted(CHANNELS))
         raise LogError(f"{where}: no BO with a Table II model ({with_model}) both became active and ended")
-    dt_s = float(np.median(np.diff(run.t_s)))
+    dt_s = run_dt_s(run)
     labels: dict[int, BOLabel] = {}
     for seg in segs:
         label_s, search_s, method = _label_segment(run, seg, labels.get(seg.index - 1), dt_s)
@@ -459,8 +432,8 @@ def label_run(run: RunLog) -> RunLabels:
         labels[seg.index] = BOLabel(
             seg.index, seg.kind, model, seg.start_s, seg.end_s, search_s, label_s, method, CHANNELS[seg.kind]
         )
-    truth = _true_ends(run)  # measuring only: read after every label is fixed
-    bos = tuple(replace(b, true_end_s=truth.get(b.index)) for b in labels.values())
+    # measuring only: the true ends are attached after every label is fixed
+    bos = tuple(replace(b, true_end_s=spans[b.index].true_end_s) for b in labels.values())
     meta: Mapping[str, str] = run.metadata
     return RunLabels(
         log=run.path.name if run.path is not None else "",
@@ -493,16 +466,7 @@ def write_labels(log_path: str | Path, labels: RunLabels) -> Path:
     target = labels_path(log_path)
     log = Path(log_path)
     text = json.dumps(labels.to_json(_sha256(log) if log.is_file() else ""), indent=1) + "\n"
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(target, text)
     return target
 
 

@@ -56,7 +56,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -85,6 +85,7 @@ from blendctl.memory.model import (
     save_model,
 )
 from blendctl.referee import PREMATURE_GRACE_S
+from blendctl.vocabulary import EventKind
 
 LEARNING_RATE = 1e-3
 """Adam learning rate (Sec. III.A)."""
@@ -219,13 +220,266 @@ class JobResult:
     """Per epoch, the replay's metrics on the held-out runs (folds only)."""
 
 
+# --- the training summary (the sidecar's own part) ------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReplayTotals:
+    """A detector replayed online on segments, pooled (:func:`summarise_rows`)."""
+
+    n_segments: int
+    on_arrival: int
+    """Segments done on arrival (the BO's end holds when it becomes current)."""
+    fired: int
+    early: int
+    """Fires the referee would judge premature: the true end more than 0.25 s later."""
+    before_true_end: int
+    """Fires before the true end, early ones included."""
+    earliest_s: float | None
+    """The earliest fire minus its reference end [s] (``None``: no fire)."""
+    misses: int
+    """Segments without a fire."""
+    delay_median_s: float | None
+    """Median of fire time minus reference end over the fires [s]."""
+    delay_p95_s: float | None
+    """Its 95th percentile [s]."""
+    reference_true_end: int
+    """Segments whose reference end is the logged true end."""
+    reference_label: int
+    """Segments whose reference end is the label (no true end logged)."""
+    segments: tuple[dict[str, Any], ...] = ()
+    """One row per segment (see :func:`detector_metrics`)."""
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> ReplayTotals:
+        """From the plain form :func:`summarise_rows` returns."""
+        return cls(
+            n_segments=data["n_segments"],
+            on_arrival=data["on_arrival"],
+            fired=data["fired"],
+            early=data["early"],
+            before_true_end=data["before_true_end"],
+            earliest_s=data["earliest_s"],
+            misses=data["misses"],
+            delay_median_s=data["delay_median_s"],
+            delay_p95_s=data["delay_p95_s"],
+            reference_true_end=data["reference"][EventKind.TRUE_END],
+            reference_label=data["reference"]["label"],
+            segments=tuple(data["segments"]),
+        )
+
+    def to_json(self, segments: bool = True) -> dict[str, Any]:
+        """The plain form, as :func:`summarise_rows` returns it (``segments=False``: without the rows)."""
+        out: dict[str, Any] = {
+            "n_segments": self.n_segments,
+            "on_arrival": self.on_arrival,
+            "fired": self.fired,
+            "early": self.early,
+            "before_true_end": self.before_true_end,
+            "earliest_s": self.earliest_s,
+            "misses": self.misses,
+            "delay_median_s": self.delay_median_s,
+            "delay_p95_s": self.delay_p95_s,
+            "reference": {EventKind.TRUE_END: self.reference_true_end, "label": self.reference_label},
+        }
+        if segments:
+            out["segments"] = list(self.segments)
+        return out
+
+
+@dataclass(frozen=True)
+class FoldReplay:
+    """One leave-one-position-out fold at the chosen epoch: its replay on the position it left out."""
+
+    held_out: str
+    """The training position the fold did not train at."""
+    runs_train: int
+    runs_held_out: int
+    replay: ReplayTotals
+    """The fold's detector replayed on the held-out runs."""
+    window_val_loss: float | None
+    """Binary cross-entropy on the held-out windows (``None``: not evaluated)."""
+
+    def to_json(self) -> dict[str, Any]:
+        """One row of the sidecar's ``lopo.folds``."""
+        r = self.replay
+        return {
+            "held_out": self.held_out,
+            "runs_train": self.runs_train,
+            "runs_held_out": self.runs_held_out,
+            "n_segments": r.n_segments,
+            "on_arrival": r.on_arrival,
+            "fired": r.fired,
+            "early": r.early,
+            "before_true_end": r.before_true_end,
+            "earliest_s": r.earliest_s,
+            "misses": r.misses,
+            "delay_median_s": r.delay_median_s,
+            "delay_p95_s": r.delay_p95_s,
+            "window_val_loss": self.window_val_loss,
+        }
+
+
+@dataclass(frozen=True)
+class TrainingData:
+    """What a model was trained on."""
+
+    SPLIT: ClassVar[str] = "leave one training position out"
+
+    runs: dict[str, Any]
+    """Names, processes, positions, seeds, methods and label sources of the chosen runs
+    (:func:`~blendctl.memory.dataset.data_summary`)."""
+    positions: tuple[str, ...]
+    """Training positions of the chosen runs, sorted."""
+    selected_of: int
+    """Runs chosen."""
+    max_runs: int
+    """Runs per model at most."""
+    label_source: tuple[str, ...]
+    """How the runs were labelled, sorted."""
+    windows_per_epoch: dict[str, int]
+    """The final job's first-epoch windows by kind."""
+    held_out_windows: dict[str, int]
+    """The folds' held-out windows by kind, summed."""
+
+    def to_json(self) -> dict[str, Any]:
+        """The sidecar's ``training_data``."""
+        return {
+            "all": self.runs,
+            "positions": list(self.positions),
+            "selected_of": self.selected_of,
+            "max_runs": self.max_runs,
+            "split": self.SPLIT,
+            "label_source": list(self.label_source),
+            "windows_per_epoch": self.windows_per_epoch,
+            "held_out_windows": self.held_out_windows,
+        }
+
+
+@dataclass(frozen=True)
+class TrainingRun:
+    """How a model was trained, and how its epoch was chosen."""
+
+    LOSS: ClassVar[str] = "binary cross-entropy"
+    OPTIMIZER: ClassVar[str] = "Adam"
+    SELECTION: ClassVar[str] = (
+        "leave-one-position-out online replay: fewest early fires, then misses, then smallest |median delay|"
+    )
+    AUGMENTATION: ClassVar[str] = (
+        "believed goal moved per window within the recipe's fixture offset, "
+        "height and TCP length tolerances (blendctl.memory.dataset.augment_goal)"
+    )
+
+    config: TrainConfig
+    """The knobs it ran with."""
+    epochs_planned: int
+    epochs_run: int
+    chosen_epoch: int
+    """The final model is its checkpoint at this epoch (1-based)."""
+    evaluated_epochs: tuple[int, ...]
+    """Epochs after which the folds replayed the detector online."""
+    sampling: Sampling
+    """Windows per training segment per epoch."""
+    training_time_s: float
+    """Wall time from the start of the pool to this model's last job [s]."""
+    curves: dict[str, list[dict[str, Any]]]
+    """Per job (held-out position, or :data:`FINAL`), one row per epoch."""
+
+    def to_json(self) -> dict[str, Any]:
+        """The sidecar's ``training``."""
+        cfg = self.config
+        return {
+            "seed": cfg.seed,
+            "loss": self.LOSS,
+            "optimizer": self.OPTIMIZER,
+            "learning_rate": cfg.learning_rate,
+            "batch_size": cfg.batch_size,
+            "max_epochs": cfg.max_epochs,
+            "epochs_planned": self.epochs_planned,
+            "epochs_run": self.epochs_run,
+            "chosen_epoch": self.chosen_epoch,
+            "min_epochs": cfg.min_epochs,
+            "evaluated_epochs": list(self.evaluated_epochs),
+            "selection": self.SELECTION,
+            "threads": cfg.threads,
+            "workers": cfg.workers,
+            "budget_s": cfg.budget_s,
+            "sampling": asdict(self.sampling),
+            "augmentation": self.AUGMENTATION,
+            "training_time_s": self.training_time_s,
+            "curves": self.curves,
+        }
+
+
+@dataclass(frozen=True)
+class Validation:
+    """The folds' window loss at the chosen epoch."""
+
+    METHOD: ClassVar[str] = "leave one training position out (window loss of the folds at the chosen epoch)"
+
+    loss: float | None
+    """Mean over the folds of the held-out window loss (``None``: none evaluated)."""
+
+    @property
+    def near_chance(self) -> bool:
+        """No loss, or one above :data:`NEAR_CHANCE_LOSS` (ln 2 = 0.693 is chance)."""
+        return self.loss is None or self.loss > NEAR_CHANCE_LOSS
+
+    def to_json(self) -> dict[str, Any]:
+        """The sidecar's ``validation``."""
+        return {"method": self.METHOD, "loss": self.loss, "near_chance": self.near_chance}
+
+
+@dataclass(frozen=True)
+class TrainingSummary:
+    """What training measured about one model: the sidecar's own part (``NAME.json``).
+
+    :func:`~blendctl.memory.model.save_model` adds the model's format, shape and input
+    statistics to :meth:`to_json`'s keys.
+    """
+
+    model: str
+    """Table II model name."""
+    training_data: TrainingData
+    training: TrainingRun
+    validation: Validation
+    folds: tuple[FoldReplay, ...]
+    """The leave-one-position-out folds at the chosen epoch, by held-out position."""
+    detector: ReplayTotals
+    """The folds' replays pooled at the chosen epoch."""
+    n_parameters: int
+    code_version: str
+
+    def to_json(self) -> dict[str, Any]:
+        """The sidecar's keys, in the file's order."""
+        return {
+            "model": self.model,
+            "training_data": self.training_data.to_json(),
+            "training": self.training.to_json(),
+            "validation": self.validation.to_json(),
+            "lopo": {
+                "epoch": self.training.chosen_epoch,
+                "folds": [f.to_json() for f in self.folds],
+                "total": self.detector.to_json(segments=False),
+            },
+            "detector": self.detector.to_json(),
+            "n_parameters": self.n_parameters,
+            "code_version": self.code_version,
+        }
+
+
 @dataclass
 class TrainResult:
     """A trained model and what was measured about it."""
 
     model: BiLSTMDetector
-    sidecar: dict[str, Any]
+    summary: TrainingSummary
     history: list[EpochStats] = field(default_factory=list)
+
+    @property
+    def sidecar(self) -> dict[str, Any]:
+        """:attr:`summary` in its JSON form (what :func:`~blendctl.memory.model.save_model` is given)."""
+        return self.summary.to_json()
 
 
 # --- budget ----------------------------------------------------------------------------------
@@ -436,7 +690,7 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
                     "fire_s": fire_s,
                     "true_end_s": s.true_end_s,
                     "label_s": s.label_s,
-                    "reference": "true_end" if s.true_end_s is not None else "label",
+                    "reference": EventKind.TRUE_END if s.true_end_s is not None else "label",
                     "delay_s": None if fire_s is None else fire_s - ref,
                 }
             )
@@ -457,7 +711,7 @@ def summarise_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "delay_median_s": float(np.median(delays)) if len(delays) else None,
         "delay_p95_s": float(np.percentile(delays, 95)) if len(delays) else None,
         "reference": {
-            "true_end": sum(row["reference"] == "true_end" for row in rows),
+            EventKind.TRUE_END: sum(row["reference"] == EventKind.TRUE_END for row in rows),
             "label": sum(row["reference"] == "label" for row in rows),
         },
         "segments": list(rows),
@@ -549,79 +803,45 @@ def _assemble(
     model.load_state_dict({k: torch.from_numpy(v) for k, v in final.checkpoints[epoch - 1].items()})
     model.eval()
     by_name = {j.name: j for j in jobs}
-    fold_rows = []
-    for f in folds:
-        m = f.online[epoch - 1] or summarise_rows([])
-        job = by_name[f.name]
-        fold_rows.append(
-            {
-                "held_out": f.name,
-                "runs_train": len(job.train),
-                "runs_held_out": len(job.val),
-                "n_segments": m["n_segments"],
-                "on_arrival": m["on_arrival"],
-                "fired": m["fired"],
-                "early": m["early"],
-                "before_true_end": m["before_true_end"],
-                "earliest_s": m["earliest_s"],
-                "misses": m["misses"],
-                "delay_median_s": m["delay_median_s"],
-                "delay_p95_s": m["delay_p95_s"],
-                "window_val_loss": f.history[epoch - 1]["val_loss"],
-            }
+    fold_rows = tuple(
+        FoldReplay(
+            held_out=f.name,
+            runs_train=len(by_name[f.name].train),
+            runs_held_out=len(by_name[f.name].val),
+            replay=ReplayTotals.from_json(f.online[epoch - 1] or summarise_rows([])),
+            window_val_loss=f.history[epoch - 1]["val_loss"],
         )
-    val_losses = [r["window_val_loss"] for r in fold_rows if r["window_val_loss"] is not None]
-    mean_val = float(np.mean(val_losses)) if val_losses else None
+        for f in folds
+    )
+    val_losses = [r.window_val_loss for r in fold_rows if r.window_val_loss is not None]
     job0 = jobs[-1]
-    sidecar: dict[str, Any] = {
-        "model": name,
-        "training_data": {
-            "all": data_summary(chosen),
-            "positions": sorted({r.position for r in chosen}),
-            "selected_of": len(chosen),
-            "max_runs": cfg.max_runs,
-            "split": "leave one training position out",
-            "label_source": sorted({r.label_source for r in chosen}),
-            "windows_per_epoch": final.window_counts,
-            "held_out_windows": {k: sum(f.val_window_counts.get(k, 0) for f in folds) for k in WINDOW_KINDS},
-        },
-        "training": {
-            "seed": cfg.seed,
-            "loss": "binary cross-entropy",
-            "optimizer": "Adam",
-            "learning_rate": cfg.learning_rate,
-            "batch_size": cfg.batch_size,
-            "max_epochs": cfg.max_epochs,
-            "epochs_planned": job0.epochs,
-            "epochs_run": epochs_done,
-            "chosen_epoch": epoch,
-            "min_epochs": cfg.min_epochs,
-            "evaluated_epochs": eval_epochs(job0.epochs, cfg.min_epochs, cfg.eval_every),
-            "selection": "leave-one-position-out online replay: fewest early fires, then misses, "
-            "then smallest |median delay|",
-            "threads": cfg.threads,
-            "workers": cfg.workers,
-            "budget_s": cfg.budget_s,
-            "sampling": asdict(job0.sampling),
-            "augmentation": "believed goal moved per window within the recipe's fixture offset, "
-            "height and TCP length tolerances (blendctl.memory.dataset.augment_goal)",
-            "training_time_s": round(elapsed_s, 2),
-            "curves": {r.name: r.history for r in results.values()},
-        },
-        "validation": {
-            "method": "leave one training position out (window loss of the folds at the chosen epoch)",
-            "loss": mean_val,
-            "near_chance": mean_val is None or mean_val > NEAR_CHANCE_LOSS,
-        },
-        "lopo": {
-            "epoch": epoch,
-            "folds": fold_rows,
-            "total": {k: v for k, v in pooled.items() if k != "segments"},
-        },
-        "detector": pooled,
-        "n_parameters": n_parameters(model),
-        "code_version": code_version(),
-    }
+    summary = TrainingSummary(
+        model=name,
+        training_data=TrainingData(
+            runs=data_summary(chosen),
+            positions=tuple(sorted({r.position for r in chosen})),
+            selected_of=len(chosen),
+            max_runs=cfg.max_runs,
+            label_source=tuple(sorted({r.label_source for r in chosen})),
+            windows_per_epoch=final.window_counts,
+            held_out_windows={k: sum(f.val_window_counts.get(k, 0) for f in folds) for k in WINDOW_KINDS},
+        ),
+        training=TrainingRun(
+            config=cfg,
+            epochs_planned=job0.epochs,
+            epochs_run=epochs_done,
+            chosen_epoch=epoch,
+            evaluated_epochs=tuple(eval_epochs(job0.epochs, cfg.min_epochs, cfg.eval_every)),
+            sampling=job0.sampling,
+            training_time_s=round(elapsed_s, 2),
+            curves={r.name: r.history for r in results.values()},
+        ),
+        validation=Validation(float(np.mean(val_losses)) if val_losses else None),
+        folds=fold_rows,
+        detector=ReplayTotals.from_json(pooled),
+        n_parameters=n_parameters(model),
+        code_version=code_version(),
+    )
     history = [
         EpochStats(
             name,
@@ -637,7 +857,7 @@ def _assemble(
         for r in results.values()
         for h in r.history
     ]
-    return TrainResult(model, sidecar, history)
+    return TrainResult(model, summary, history)
 
 
 def _choose_runs(name: str, runs: Sequence[LabelledRun], cfg: TrainConfig) -> list[LabelledRun]:
@@ -777,13 +997,13 @@ def train_models(
     config: TrainConfig | None = None,
     note: Callable[[str], None] | None = None,
     progress: Progress | None = None,
-) -> list[tuple[Path, dict[str, Any]]]:
+) -> list[tuple[Path, TrainingSummary]]:
     """Train the named models (default: every Table II model with data) on the labelled logs
     under ``logs`` and write each to ``out/NAME.safetensors`` + ``NAME.json`` as soon as it is
     done.
 
     Returns:
-        ``(weights file, sidecar)`` per model written.
+        ``(weights file, summary)`` per model written.
 
     Raises:
         BlendctlError: an unknown model name; no usable labelled log; a named model without
@@ -810,12 +1030,12 @@ def train_models(
     todo = [m for m in wanted if m not in short]
     if not todo:
         raise TrainingDataError(f"{logs}: no model has labelled runs at two training positions")
-    written: list[tuple[Path, dict[str, Any]]] = []
+    written: list[tuple[Path, TrainingSummary]] = []
 
     def save(result: TrainResult) -> None:
-        weights, _ = save_model(out / result.sidecar["model"], result.model, result.sidecar)
-        written.append((weights, result.sidecar))
+        weights, _ = save_model(out / result.summary.model, result.model, result.summary.to_json())
+        written.append((weights, result.summary))
 
     train_many(todo, runs, config, progress, on_model=save)
     order = {m: i for i, m in enumerate(todo)}
-    return sorted(written, key=lambda w: order[w[1]["model"]])
+    return sorted(written, key=lambda w: order[w[1].model])

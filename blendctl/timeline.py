@@ -1,0 +1,213 @@
+"""The one reader of a run log's BO timeline: when each BO began, took over, ended and truly ended.
+
+The loop writes the BO sequence as ``/events`` (:class:`~blendctl.vocabulary.EventKind`):
+
+* the first BO, and every BO after a hard switch (the baseline), becomes active and current at
+  once with a ``bo_start`` (``index``);
+* with blending, the switching decision ``bo_end`` (``index``) of BO i is followed, at the same
+  step, by ``blend_start`` (``src`` i, ``dst`` i + 1): BO i + 1 is active from there, and holds
+  full weight alone from its ``blend_end`` (which names only the label ``bo``; the blend it
+  ends is the last ``blend_start``), (14)-(19). Such a BO has no ``bo_start``;
+* ``true_end`` (``index``) is the simulator's ground truth (the referee's view, never the
+  robot's); ``process_end`` follows the last BO's ``bo_end``.
+
+:func:`bo_timeline` turns these into one :class:`BOSpan` per BO of the log's recipe, the first
+event of each kind counting. :func:`run_recipe` and :func:`run_dt_s` give the recipe and the
+time step the log was written with, and :func:`find_logs` is the one rule for finding run logs in
+a folder. Everything here reads the loaded :class:`~blendctl.runlog.RunLog` only: no torch,
+numba or mujoco, so that the labeller, the training data, the report and the plots can share it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from blendctl.errors import LogError, RecipeError
+from blendctl.recipe import Recipe, parse_recipe
+from blendctl.runlog import RunLog
+from blendctl.vocabulary import EventKind
+
+__all__ = ["BOSpan", "bo_timeline", "find_logs", "process_end_s", "run_dt_s", "run_recipe"]
+
+
+@dataclass(frozen=True)
+class BOSpan:
+    """One BO of a run, as its events place it in simulated time.
+
+    A time is ``None`` where the log holds no such event (the run ended before it, or, for
+    ``true_end_s``, the ground truth never marked it).
+
+    Attributes:
+        index: BO index in the recipe's sequence [-].
+        label: Its label in the log (``bo_labels`` of the metadata; the recipe's name or kind).
+        kind: Its BO kind (``establish_contact``, ...), from the log's recipe.
+        start_s: When it became active [s]: its ``bo_start`` (the first BO, or after a hard
+            switch), or the ``blend_start`` into it (blending: then it shares the weight).
+        current_s: When it holds full weight alone [s]: its ``bo_start`` for the first BO or a
+            hard switch, the ``blend_end`` into it after a blend.
+        end_s: Its ``bo_end``, the switching policy's decision that it is done [s].
+        true_end_s: The first ``true_end`` event of its index, the simulator's truth [s].
+    """
+
+    index: int
+    label: str
+    kind: str
+    start_s: float | None
+    current_s: float | None
+    end_s: float | None
+    true_end_s: float | None
+
+    @property
+    def blended_in(self) -> bool:
+        """Whether a blend brought it in: it became active before it held full weight alone
+        (``current_s`` later than ``start_s``, or ``None`` while the log ends inside the blend)."""
+        return self.start_s is not None and self.current_s != self.start_s
+
+
+def _where(run: RunLog) -> str:
+    return str(run.path) if run.path is not None else "<run log>"
+
+
+def run_recipe(run: RunLog) -> Recipe:
+    """The recipe the run executed: the log's ``recipe_yaml`` (overrides applied), parsed.
+
+    Raises:
+        LogError: the metadata has no ``recipe_yaml``, or it does not validate with this code
+            version (the message's first line names the log and the first problem).
+    """
+    where = _where(run)
+    text = run.metadata.get("recipe_yaml", "")
+    if not text.strip():
+        raise LogError(f"{where}: no recipe_yaml in the metadata (every blendctl run log stores its recipe)")
+    try:
+        return parse_recipe(text, f"{where} (recipe_yaml)")
+    except RecipeError as exc:
+        first = "; ".join(f"{at}: {what}" for at, what in exc.problems[:1])
+        raise LogError(
+            f"{where}: the log's recipe_yaml does not validate with this code version ({first})\n{exc}"
+        ) from None
+
+
+def run_dt_s(run: RunLog) -> float:
+    """The control and physics step the run was logged with [s]: the metadata's ``dt_s``, else
+    (a log written without it) its recipe's ``simulation.dt_s``.
+
+    Raises:
+        LogError: ``dt_s`` is not a positive finite number, or it is absent and so is a valid
+            recipe.
+    """
+    text = run.metadata.get("dt_s")
+    if text is None:
+        return float(run_recipe(run).simulation.dt_s)
+    try:
+        dt_s = float(text)
+    except ValueError:
+        dt_s = math.nan
+    if not (math.isfinite(dt_s) and dt_s > 0.0):
+        raise LogError(f"{_where(run)}: metadata dt_s must be a positive number of seconds, got {text!r}")
+    return dt_s
+
+
+def _time_s(run: RunLog, i: int, ev: dict[str, Any]) -> float:
+    """The event's ``t_s`` [s], checked to be a finite number."""
+    t = ev.get("t_s")
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+        raise LogError(f"{_where(run)}: event {i} ({ev.get('kind')}) has no finite t_s, got {t!r}")
+    return float(t)
+
+
+def _kind(ev: dict[str, Any]) -> EventKind | None:
+    """The event's kind, ``None`` for kinds that are not BO events (outcomes, others)."""
+    kind = ev.get("kind")
+    if not isinstance(kind, str):
+        return None
+    try:
+        return EventKind(kind)
+    except ValueError:
+        return None
+
+
+def bo_timeline(run: RunLog) -> list[BOSpan]:
+    """One :class:`BOSpan` per BO of the run's recipe, in recipe order, from the log's events.
+
+    The first event of each kind per BO counts (a log holds one of each; later copies are left
+    alone). Events naming an index outside the recipe's BOs, or a non-integer one, are ignored.
+    Labels are the metadata's ``bo_labels`` when it names one per BO, else the recipe's.
+
+    Raises:
+        LogError: no valid recipe in the log (:func:`run_recipe`), or an event without a finite
+            ``t_s``.
+    """
+    bos = run_recipe(run).bos
+    n = len(bos)
+    labels = run.metadata.get("bo_labels", "").split(",")
+    if len(labels) != n:
+        labels = [bo.label for bo in bos]
+    start: dict[int, float] = {}
+    current: dict[int, float] = {}
+    end: dict[int, float] = {}
+    true_end: dict[int, float] = {}
+    blending: int | None = None  # dst of the blend under way: blend_end names no index
+    for i, ev in enumerate(run.events):
+        kind = _kind(ev)
+        if kind is None or kind is EventKind.PROCESS_END:
+            continue
+        t = _time_s(run, i, ev)
+        if kind is EventKind.BLEND_END:
+            if blending is not None:
+                current.setdefault(blending, t)
+                blending = None
+            continue
+        index = ev.get("dst" if kind is EventKind.BLEND_START else "index")
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < n:
+            continue
+        if kind is EventKind.BO_START:
+            start.setdefault(index, t)
+            current.setdefault(index, t)
+        elif kind is EventKind.BLEND_START:
+            blending = index
+            start.setdefault(index, t)
+        elif kind is EventKind.BO_END:
+            end.setdefault(index, t)
+        else:  # EventKind.TRUE_END
+            true_end.setdefault(index, t)
+    return [
+        BOSpan(k, labels[k], bo.kind, start.get(k), current.get(k), end.get(k), true_end.get(k))
+        for k, bo in enumerate(bos)
+    ]
+
+
+def process_end_s(run: RunLog) -> float | None:
+    """When the last BO ended and the post-roll hold began (the first ``process_end``) [s],
+    ``None`` if the run never got there.
+
+    Raises:
+        LogError: that event has no finite ``t_s``.
+    """
+    for i, ev in enumerate(run.events):
+        if _kind(ev) is EventKind.PROCESS_END:
+            return _time_s(run, i, ev)
+    return None
+
+
+def find_logs(folder: Path) -> list[Path]:
+    """Every run log under ``folder``: the ``*.mcap`` files at any depth, sorted by path.
+
+    Hidden entries are left out: a file or folder whose name, below ``folder``, starts with a
+    dot. That skips a campaign's or a record's ``.partial/`` (scratch of files being written,
+    half a log after a crash) and any hidden file, and nothing a run wrote: a record folder's
+    ``failed/`` logs are found (readers that want successes only judge each log's outcome).
+    ``folder`` itself may lie below a hidden folder. A symbolic link to a file counts as a file.
+
+    The same rule for ``blendctl label``, the training data and the report, so that they see
+    the same logs in a folder.
+    """
+    root = Path(folder)
+    return sorted(
+        p
+        for p in root.rglob("*.mcap")
+        if p.is_file() and not any(part.startswith(".") for part in p.relative_to(root).parts)
+    )
