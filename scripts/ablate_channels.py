@@ -24,7 +24,8 @@ import torch
 
 from blendctl.memory.dataset import Sampling, draw_windows, load_runs, select_runs
 from blendctl.memory.features import GROUPS
-from blendctl.memory.model import MODEL_NAMES, BiLSTMDetector, load_model
+from blendctl.memory.model import BiLSTMDetector, load_model
+from blendctl.vocabulary import MODEL_NAMES
 
 SAMPLING = Sampling(n_far=8, n_near=8, n_hard=8)
 """Windows per segment: as many near the label and hard negatives as elsewhere."""

@@ -40,6 +40,7 @@ import numpy as np
 import blendctl.executor as executor
 from blendctl.executor import TrialResult, TrialSetup, build_trial_world, run_trial
 from blendctl.recipe import Recipe, load_recipe, resolve_process
+from blendctl.vocabulary import Method
 
 
 def bare_step_us(recipe: Recipe, position: str, seed: int, n_steps: int = 5000) -> float:
@@ -78,8 +79,8 @@ def in_loop_physics_us(trial: Callable[[], TrialResult]) -> float:
 def detector_call_ms() -> float:
     """Median wall time of one shipped detector call on a 500 x 32 window [ms]."""
     from blendctl.memory.detector import Detector
-    from blendctl.memory.model import INPUT_SIZE, WINDOW
     from blendctl.recipe import models_dir
+    from blendctl.vocabulary import INPUT_SIZE, WINDOW
 
     detector = Detector(models_dir() / "establish_contact", kind="establish_contact")
     window = np.random.default_rng(0).standard_normal((WINDOW, INPUT_SIZE)).astype(np.float32)
@@ -99,11 +100,11 @@ def main() -> None:
     parser.add_argument("processes", nargs="*", default=["touch"])
     parser.add_argument("--pos", default="A")
     parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--method", default="oracle")
+    parser.add_argument("--method", default=Method.ORACLE, choices=list(Method))
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--detector-hz", type=float, nargs="*", default=[], help="learned: detector rates")
     args = parser.parse_args()
-    if args.method == "learned":
+    if args.method == Method.LEARNED:
         print(f"one detector call: {detector_call_ms():.2f} ms (median of 200, 1 thread)")
     head = ("process", "steps", "loop us", "physics us", "bare us", "ratio", "RTF", "best", "trial")
     print(

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from blendctl.memory.dataset import load_runs, select_runs
-from blendctl.memory.model import MODEL_NAMES, load_model, save_model
+from blendctl.memory.model import load_model, save_model
 from blendctl.memory.train import (
     TARGET_EPOCHS,
     TrainConfig,
@@ -33,6 +33,7 @@ from blendctl.memory.train import (
     plan_sampling,
     train_many,
 )
+from blendctl.vocabulary import MODEL_NAMES
 
 CLI = [sys.executable, "-m", "blendctl.cli"]
 

@@ -44,7 +44,8 @@ from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64
 from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target
 from blendctl.switching.baseline import AXES, BaselinePolicy
-from blendctl.switching.oracle import TRUE_END_FLAG, OraclePolicy
+from blendctl.switching.oracle import OraclePolicy
+from blendctl.vocabulary import EVALUATION_SEEDS, TRUE_END_FLAG, Method
 
 VARIANTS = ("usb", "peg-lt", "peg-ht", "screw-small", "screw-big")
 QUANTILES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -54,7 +55,7 @@ RESOLUTION_M = 1e-5
 class _BaselineUpTo(SwitchingPolicy):
     """The baseline for BOs up to ``last`` (hard switch), the oracle after it."""
 
-    name = "baseline"
+    name = Method.BASELINE
     blends = False
 
     def __init__(self, truth: GroundTruth, last: int) -> None:
@@ -84,7 +85,7 @@ def _run(job: tuple[rc.Recipe, str, int, int | None, str]) -> TrialResult:
     recipe, text, seed, last, log = job
     factory = None if last is None else (lambda truth: _BaselineUpTo(truth, last))
     return run_trial(
-        recipe, text, "A", "oracle" if last is None else "baseline", seed, Path(log), None, factory
+        recipe, text, "A", Method.ORACLE if last is None else Method.BASELINE, seed, Path(log), None, factory
     )
 
 
@@ -210,7 +211,7 @@ def main() -> None:
     mode.add_argument("--check", action="store_true", help="exit 1 if the recipes differ from the tuning")
     args = parser.parse_args()
     seeds = _seeds(args.seeds)
-    if set(seeds) & set(range(1, 11)):
+    if set(seeds) & set(EVALUATION_SEEDS):
         raise SystemExit("tuning seeds must be disjoint from the evaluation seeds 1-10")
     differ: list[str] = []
     with tempfile.TemporaryDirectory() as tmp, ProcessPoolExecutor(args.workers) as pool:

@@ -21,9 +21,10 @@ import torch
 from blendctl.control import kernels
 from blendctl.executor import run_trial
 from blendctl.memory.dataset import current_from
-from blendctl.memory.model import MODEL_NAMES, WINDOW, BiLSTMDetector, load_model
+from blendctl.memory.model import BiLSTMDetector, load_model
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
+from blendctl.vocabulary import MODEL_NAMES, WINDOW
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 TOLERANCE = 0.05
