@@ -44,8 +44,9 @@ from blendctl.control.tank import controller_power, tank_step, valve
 from blendctl.control.ufic import Reference, joint_torques
 from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
 from blendctl.referee import Referee, RunEnded
-from blendctl.runlog import RunLogWriter
-from blendctl.sequencer import BOSequencer, Command, Event
+from blendctl.runlog import Event, RunLogWriter
+from blendctl.sequencer import BOSequencer, Command
+from blendctl.sim.disturbances import Disturber, draw_disturbances
 from blendctl.sim.fixtures.base import FixturePose
 from blendctl.sim.robot import TORQUE_LIMITS_NM, panda_urdf_with_tool
 from blendctl.sim.scene import World, build_world
@@ -85,6 +86,10 @@ class TrialResult:
     """Net tank energy change while each BO was current [J] (negative: the BO drained it)."""
     loop_wall_s: float = 0.0
     """Wall-clock time of the control loop alone (scene building and log closing excluded) [s]."""
+    completed: bool = False
+    """Whether the process was completed (goal met after the hold), recoveries allowed."""
+    recoveries: int = 0
+    """Recoveries made (back to an earlier BO after a failure) [-]."""
 
     def to_json(self) -> dict[str, object]:
         """JSON-ready dict."""
@@ -295,6 +300,7 @@ class _Trial:
     policy: SwitchingPolicy
     sensors: Proprioception
     sequencer: BOSequencer
+    disturber: Disturber
     goal_position: F64
     tool_mass_kg: float
     q_posture: F64
@@ -321,7 +327,7 @@ class _Trial:
         # what the simulator builds: the trial's true world
         believed, true_pose, world = build_trial_world(recipe, position, setup)
         truth = GroundTruth(world)
-        referee = Referee(truth, list(recipe.bos), sim.max_contact_force_n)
+        referee = Referee(truth, list(recipe.bos), sim.max_contact_force_n, lenient=sim.recovery)
         factory = policy_factory or (lambda port: make_policy(method, port, seed, recipe, models_dir))
         policy = factory(truth)
         q_posture = np.asarray(setup.q_start)
@@ -336,8 +342,10 @@ class _Trial:
             np.asarray(sim.hold_stiffness, dtype=float),
             sim.post_roll_s,
             sim.dt_s,
+            recovery=sim.recovery,
         )
-        longest_s = sum(bo.timeout_s for bo in recipe.bos) + recipe.blending.duration_s * len(recipe.bos)
+        disturber = Disturber(draw_disturbances(recipe, seed), world, [bo.label for bo in recipe.bos])
+        longest_s = _longest_run_s(recipe)
         return cls(
             recipe=recipe,
             position=position,
@@ -352,6 +360,7 @@ class _Trial:
             policy=policy,
             sensors=Proprioception(sim, dyn, seed),
             sequencer=sequencer,
+            disturber=disturber,
             goal_position=goal_position,
             tool_mass_kg=tool_model.mass_kg,
             q_posture=q_posture,
@@ -407,6 +416,8 @@ class _Trial:
             detail=end.detail,
             duration_s=t_s,
             tank_min_j=float(tank.min_j),
+            completed=end.completed,
+            recoveries=self.sequencer.recoveries,
             loop_wall_s=loop_wall_s,
         )
         seq = self.sequencer
@@ -428,7 +439,23 @@ class _Trial:
                 float(b - a) for a, b in zip(marks[: seq.n_bos], [*marks[1:], tank.energy_j], strict=False)
             ],
             loop_wall_s=loop_wall_s,
+            completed=end.completed,
+            recoveries=seq.recoveries,
         )
+
+
+def _longest_run_s(recipe: rc.Recipe) -> float:
+    """The longest a run can take before its post-roll: every BO to its timeout, each blended in,
+    and with recovery on, every declared recovery used up (each retry re-running its BOs) [s]."""
+    bos, blend_s = recipe.bos, recipe.blending.duration_s
+    longest_s = sum(bo.timeout_s for bo in bos) + blend_s * len(bos)
+    if recipe.simulation.recovery:
+        labels = [bo.label for bo in bos]
+        for i, bo in enumerate(bos):
+            if bo.recover is not None:
+                again = bos[labels.index(bo.recover.back_to) : i + 1]
+                longest_s += bo.recover.max_tries * (sum(b.timeout_s for b in again) + blend_s * len(again))
+    return longest_s
 
 
 def run_trial(
@@ -498,6 +525,8 @@ def run_trial(
                     pqm, cmd, state, wrench_applied, tau, trial.truth.wrench_true, policy, tank, rho
                 )
                 log.step(t, np.concatenate(rec))
+                if trial.disturber.drawn:  # fixture shift, push: before the physics step
+                    _log_events(log, referee, t, trial.disturber.step(t, seq.active))
                 trial.step_physics(tau)
                 tau_applied = tau
                 _log_events(log, referee, t, seq.end_step(t, tank.energy_j))
@@ -505,7 +534,7 @@ def run_trial(
                     progress(t, seq.phase)
             raise RunEnded(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
         except RunEnded as end:
-            return trial.finish(end, log, t, tank, time.perf_counter() - loop_start)
+            return trial.finish(referee.ended(end), log, t, tank, time.perf_counter() - loop_start)
         finally:
             policy.close()
 
@@ -546,3 +575,5 @@ def _log_events(log: RunLogWriter, referee: Referee, t_s: float, events: Sequenc
         log.event(t_s, ev.kind, **ev.data)
         if ev.kind is EventKind.BO_END:
             referee.bo_ended(ev.data["index"], t_s)
+        elif ev.kind is EventKind.RECOVERY:
+            referee.bo_failed(ev.data["reason"], ev.data["detail"])

@@ -19,11 +19,20 @@ PREMATURE_GRACE_S = 0.25
 
 
 class RunEnded(Exception):  # noqa: N818 - control flow, not an error
-    """Raised to end the run with a verdict."""
+    """Raised to end the run with a verdict.
 
-    def __init__(self, success: bool, reason: str, detail: str) -> None:
+    Args:
+        success: The paper's strict verdict: no premature transition, no failed BO, goal met.
+        reason: ``success`` or the (first) failure's reason.
+        detail: What happened, in words.
+        completed: Whether the process was completed (goal met after the hold), recoveries
+            allowed; defaults to ``success``.
+    """
+
+    def __init__(self, success: bool, reason: str, detail: str, completed: bool | None = None) -> None:
         super().__init__(detail)
         self.success, self.reason, self.detail = success, reason, detail
+        self.completed = success if completed is None else completed
 
 
 class Referee:
@@ -35,11 +44,16 @@ class Referee:
         max_contact_force_n: True contact force above which the run is a controller fault [N].
     """
 
-    def __init__(self, truth: GroundTruth, bos: list[rc.BO], max_contact_force_n: float) -> None:
+    def __init__(
+        self, truth: GroundTruth, bos: list[rc.BO], max_contact_force_n: float, lenient: bool = False
+    ) -> None:
         self._truth = truth
         self._bos = bos
         self._max_force = max_contact_force_n
+        self._lenient = lenient
         self._pending: list[tuple[int, float]] = []  # (BO index, switch time) awaiting its true end
+        self.strict_failures: list[tuple[str, str]] = []
+        """(reason, detail) of each failure the run went on after (lenient: recovery on)."""
         self.true_end_s: dict[int, float] = {}
         """When each BO's true end event first happened while it was active [s]."""
 
@@ -56,11 +70,11 @@ class Referee:
             if true_end(self._bos[idx], self._truth.flags) is not False:
                 self._pending.remove((idx, t_switch))
             elif t_s - t_switch > PREMATURE_GRACE_S:
-                raise RunEnded(
-                    False,
-                    "premature_transition",
-                    f"BO {idx} ({self._bos[idx].label}) ended at {t_switch:.3f} s, before its true end",
-                )
+                detail = f"BO {idx} ({self._bos[idx].label}) ended at {t_switch:.3f} s, before its true end"
+                if not self._lenient:
+                    raise RunEnded(False, "premature_transition", detail)
+                self._pending.remove((idx, t_switch))  # noted; the run goes on (recovery is on)
+                self.strict_failures.append(("premature_transition", detail))
 
     def new_true_ends(self, active: tuple[int, ...], t_s: float) -> list[int]:
         """BOs whose true end event happens for the first time at ``t_s`` (for the log).
@@ -80,13 +94,28 @@ class Referee:
         if index < len(self._bos) - 1 and true_end(self._bos[index], self._truth.flags) is False:
             self._pending.append((index, t_s))
 
+    def bo_failed(self, reason: str, detail: str) -> None:
+        """A BO failed (timeout, no progress) and the run goes on with a recovery."""
+        self.strict_failures.append((reason, detail))
+
+    def ended(self, end: RunEnded) -> RunEnded:
+        """How the run ends when ``end`` stops it: an earlier noted failure stays the strict reason."""
+        if end.success or not self.strict_failures or end.reason == self.strict_failures[0][0]:
+            return end
+        reason, detail = self.strict_failures[0]
+        return RunEnded(False, reason, f"{detail}; then {end.detail}", completed=False)
+
     def verdict(self) -> RunEnded:
-        """How the run ends after the post-roll."""
+        """How the run ends after the post-roll: the strict verdict, and whether it was completed."""
+        complete = self._truth.process_complete()
         if self._pending:
             idx = self._pending[0][0]
-            return RunEnded(
-                False, "premature_transition", f"BO {idx} ({self._bos[idx].label}) ended before its true end"
-            )
-        if self._truth.process_complete():
+            detail = f"BO {idx} ({self._bos[idx].label}) ended before its true end"
+            return RunEnded(False, "premature_transition", detail, completed=self._lenient and complete)
+        if self.strict_failures:
+            reason, detail = self.strict_failures[0]
+            done = "completed after recovery" if complete else "not completed"
+            return RunEnded(False, reason, f"{detail}; {done}", completed=complete)
+        if complete:
             return RunEnded(True, "success", "all BOs ended and the process is complete")
         return RunEnded(False, "process_not_complete", "all BOs ended but the goal is not met")

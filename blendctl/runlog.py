@@ -83,6 +83,16 @@ _EVENT_JSON_SCHEMA = json.dumps(
 ).encode()
 
 
+@dataclass(frozen=True, slots=True)
+class Event:
+    """One ``/events`` message of the run log: its kind and data (the time is the step's)."""
+
+    kind: str
+    """Its kind (:class:`~blendctl.vocabulary.EventKind`)."""
+    data: dict[str, Any]
+    """Its data: JSON values."""
+
+
 def json_safe(value: Any) -> Any:
     """Return ``value`` as plain JSON data.
 

@@ -17,9 +17,10 @@ states (``tests/test_sequencer.py``).
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -28,6 +29,7 @@ from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, n
 from blendctl.control.bos import BOContext, reference
 from blendctl.control.ufic import Reference, UficGains, ufic
 from blendctl.referee import RunEnded
+from blendctl.runlog import Event
 from blendctl.state import F64, RobotState
 from blendctl.switching.base import SwitchInput
 from blendctl.vocabulary import EventKind
@@ -50,14 +52,6 @@ class Switcher(Protocol):
     def done(self, inp: SwitchInput, start_position: F64) -> bool:
         """Whether the current BO is done at this step."""
         ...
-
-
-@dataclass(frozen=True, slots=True)
-class Event:
-    """One ``/events`` message of the run log: its kind and data (the time is the step's)."""
-
-    kind: EventKind
-    data: dict[str, Any]
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,8 +100,9 @@ class Slot:
     """Integral of the force error of (5) (6,) [N s, Nm s]."""
 
     def start(self, t_s: float, ctx: BOContext) -> None:
-        """The BO begins (becomes current, or the target of a blend)."""
+        """The BO begins (becomes current, or the target of a blend), afresh after a recovery."""
         self.start_t, self.ctx = t_s, ctx
+        self.force_integral = np.zeros(6)
 
     def control(self, t_s: float, state: RobotState, dt_s: float) -> tuple[F64, Reference]:
         """This BO's UFIC wrench f_ctrl,BO of (3) at ``t_s`` and the reference it tracks."""
@@ -147,6 +142,11 @@ class Hold:
 class BOSequencer:
     """Runs a recipe's BOs in order, blending or hard-switching from one to the next.
 
+    A BO fails on its timeout, or when it declares ``no_progress`` and the tool stops going down.
+    With recovery on and a ``recover`` declared for that failure, the sequencer goes back to the
+    named earlier BO (blended or hard-switched like any transition), which starts again from where
+    the tool is; otherwise the failure ends the run.
+
     Args:
         bos: The recipe's BO sequence (at least one).
         blending: T_blend and l of (14)-(15).
@@ -156,6 +156,7 @@ class BOSequencer:
         hold_stiffness: K_C of the post-roll hold (6,) [N/m, Nm/rad].
         post_roll_s: How long the hold lasts after the last BO ends [s].
         dt_s: Control period [s].
+        recovery: Whether the BOs' declared recoveries are used.
     """
 
     def __init__(
@@ -168,26 +169,34 @@ class BOSequencer:
         hold_stiffness: F64,
         post_roll_s: float,
         dt_s: float,
+        recovery: bool = True,
     ) -> None:
         if not bos:
             raise ValueError("a BO sequence needs at least one BO")
         self.slots = [Slot(bo, gains_of(bo.gains)) for bo in bos]
         self.n_bos = len(self.slots)
+        self._labels = [bo.label for bo in bos]
         self._blending = blending
         self._policy = policy
         self._goal = (goal_position, goal_rotation)
         self._hold_stiffness = hold_stiffness
         self._post_roll_s = post_roll_s
         self._dt = dt_s
+        self._recovery = recovery
         self._wrenches = np.zeros((self.n_bos, 6))  # f_ctrl of each active BO; other rows zero
         self._targets = np.zeros((self.n_bos, 6))  # f_d of each active BO; other rows zero
         self._one_hot = np.eye(self.n_bos)
         self._no_weights = np.zeros(self.n_bos)
         self._ref: Reference | None = None  # x_d of the current BO at this step
+        self._heights: deque[float] = deque()  # tool-tip heights of the current BO, for no_progress
         self.current = 0
         """Index of the current BO (the source of a blend)."""
+        self.target = 1
+        """Index of the BO the next transition goes to (the destination of a blend)."""
         self.blend_start_s: float | None = None
         """When the running blend began [s]; None outside a blend."""
+        self.recovering = False
+        """Whether the running transition is a recovery (back to an earlier BO)."""
         self.hold: Hold | None = None
         """The post-roll hold, from when the last BO ended."""
         self.finished_at_s: float | None = None
@@ -196,23 +205,30 @@ class BOSequencer:
         """When each BO ended, in order [s]."""
         self.tank_marks_j: list[float] = []
         """Tank level each time a BO became current, and when the last one ended [J]."""
+        self.tries = [0] * self.n_bos
+        """Recoveries made from each BO so far [-]."""
 
     @property
     def active(self) -> tuple[int, ...]:
-        """Indices of the BOs that act now: the current one, and the next during a blend."""
-        return (self.current, self.current + 1) if self.blend_start_s is not None else (self.current,)
+        """Indices of the BOs that act now: the current one, and the target during a blend."""
+        return (self.current, self.target) if self.blend_start_s is not None else (self.current,)
 
     @property
     def phase(self) -> str:
         """The current BO's label, or ``hold`` in the post-roll."""
-        return "hold" if self.hold is not None else self.slots[self.current].bo.label
+        return "hold" if self.hold is not None else self._labels[self.current]
+
+    @property
+    def recoveries(self) -> int:
+        """Recoveries made in this run [-]."""
+        return sum(self.tries)
 
     def post_roll_over(self, t_s: float) -> bool:
         """Whether the post-roll hold after the last BO has lasted ``post_roll_s``."""
         return self.finished_at_s is not None and t_s - self.finished_at_s >= self._post_roll_s
 
     def step(self, t_s: float, state: RobotState, pqm: F64, tank_j: float) -> Command:
-        """Advance one control step: start, switching, blending, and the command of (20).
+        """Advance one control step: start, failure and recovery, switching, blending, f'_ctrl of (20).
 
         Args:
             t_s: Time of the step [s].
@@ -221,18 +237,16 @@ class BOSequencer:
             tank_j: E_tank before this step's update [J] (written into the events).
 
         Raises:
-            RunEnded: The current BO exceeded its timeout.
+            RunEnded: The current BO failed (timeout, no progress) and is not recovered.
         """
         events: list[Event] = []
         slot = self.slots[self.current]
         if slot.ctx is None:  # only the first BO: every later one starts when its predecessor ends
             self._begin_first(t_s, state, tank_j, events)
-        if self.finished_at_s is None and t_s - slot.start_t > slot.bo.timeout_s:
-            raise RunEnded(
-                False,
-                "bo_timeout",
-                f"BO {self.current} ({slot.bo.label}) did not end within {slot.bo.timeout_s:g} s",
-            )
+        if self.finished_at_s is None and not self.recovering:
+            failure = self._failure(t_s, state)
+            if failure is not None:
+                self._fail(t_s, state, tank_j, events, *failure)
         if self.hold is None:
             self._control_current(t_s, state)
             if self.blend_start_s is None:
@@ -240,7 +254,7 @@ class BOSequencer:
         return self._command(t_s, state, events)
 
     def end_step(self, t_s: float, tank_j: float) -> tuple[Event, ...]:
-        """After the physics step: a blend whose weight reached 1 ends; the next BO is current.
+        """After the physics step: a blend whose weight reached 1 ends; its target is current.
 
         Args:
             t_s: Time of the step just simulated [s].
@@ -249,9 +263,10 @@ class BOSequencer:
         if self.blend_start_s is None or self._alpha(t_s) < 1.0:
             return ()
         self.blend_start_s = None
+        self.recovering = False
         self._retire_current()
         self.tank_marks_j.append(tank_j)
-        event = Event(EventKind.BLEND_END, {"bo": self.slots[self.current].bo.label})
+        event = Event(EventKind.BLEND_END, {"bo": self._labels[self.current]})
         self._policy.bo_started(self.current, self.slots[self.current].bo)
         return (event,)
 
@@ -275,6 +290,66 @@ class BOSequencer:
         self._wrenches[self.current], self._ref = self.slots[self.current].control(t_s, state, self._dt)
         self._targets[self.current] = self._ref.wrench
 
+    def _failure(self, t_s: float, state: RobotState) -> tuple[str, str] | None:
+        """(reason, detail) when the current BO has failed at this step, from the robot's own state."""
+        slot = self.slots[self.current]
+        bo = slot.bo
+        if t_s - slot.start_t > bo.timeout_s:
+            return "bo_timeout", f"BO {self.current} ({bo.label}) did not end within {bo.timeout_s:g} s"
+        cfg = bo.no_progress
+        if cfg is None or self.blend_start_s is not None:
+            return None
+        # no_progress: the tip height over the last window_s, counted once the force ramp is over
+        heights = self._heights
+        heights.append(float(state.position[2]))
+        n = round(cfg.window_s / self._dt) + 1
+        if len(heights) > n:
+            heights.popleft()
+        ramp_s = float(getattr(bo, "force_ramp_s", 0.0))
+        if len(heights) < n or t_s - slot.start_t < ramp_s + cfg.window_s:
+            return None
+        if heights[0] - heights[-1] >= cfg.min_depth_m:
+            return None
+        return "no_progress", (
+            f"BO {self.current} ({bo.label}) went less than {cfg.min_depth_m * 1e3:g} mm down in "
+            f"{cfg.window_s:g} s at full force"
+        )
+
+    def _fail(
+        self, t_s: float, state: RobotState, tank_j: float, events: list[Event], reason: str, detail: str
+    ) -> None:
+        """Recover from the current BO's failure, or end the run.
+
+        Raises:
+            RunEnded: No recovery is declared for ``reason``, recovery is off, or its tries are used up.
+        """
+        cur = self.current
+        rec = self.slots[cur].bo.recover
+        trigger = "timeout" if reason == "bo_timeout" else reason
+        if not self._recovery or rec is None or trigger not in rec.when:
+            raise RunEnded(False, reason, detail)
+        if self.tries[cur] >= rec.max_tries:
+            raise RunEnded(False, reason, f"{detail}; {rec.max_tries} recoveries to {rec.back_to} used up")
+        self.tries[cur] += 1
+        dst = self._labels.index(rec.back_to)
+        events.append(
+            Event(
+                EventKind.RECOVERY,
+                {
+                    "reason": reason,
+                    "detail": detail,
+                    "src": cur,
+                    "from_bo": self._labels[cur],
+                    "dst": dst,
+                    "to_bo": rec.back_to,
+                    "try": self.tries[cur],
+                    "max_tries": rec.max_tries,
+                },
+            )
+        )
+        self.recovering = True
+        self._start_next(t_s, state, tank_j, events, dst)
+
     def _switch(self, t_s: float, state: RobotState, pqm: F64, tank_j: float, events: list[Event]) -> None:
         """Ask the policy whether the current BO is done; if so, end it and start what follows."""
         slot = self.slots[self.current]
@@ -290,12 +365,20 @@ class BOSequencer:
             self.tank_marks_j.append(tank_j)
             events.append(Event(EventKind.PROCESS_END, {"post_roll_s": self._post_roll_s}))
             return
-        self.slots[self.current + 1].start(t_s, self._context(state))
+        self._start_next(t_s, state, tank_j, events, self.current + 1)
+
+    def _start_next(
+        self, t_s: float, state: RobotState, tank_j: float, events: list[Event], dst: int
+    ) -> None:
+        """BO ``dst`` starts from where the tool is: a blend into it, or a hard switch to it now."""
+        self.target = dst
+        self.slots[dst].start(t_s, self._context(state))
         if self._policy.blends:
             self.blend_start_s = t_s
-            events.append(Event(EventKind.BLEND_START, {"src": self.current, "dst": self.current + 1}))
+            events.append(Event(EventKind.BLEND_START, {"src": self.current, "dst": dst}))
             return
         # hard switch: the next BO takes over at this very step
+        self.recovering = False
         self._retire_current()
         self.tank_marks_j.append(tank_j)
         nxt = self.slots[self.current]
@@ -306,10 +389,12 @@ class BOSequencer:
         self._control_current(t_s, state)
 
     def _retire_current(self) -> None:
-        """The current BO stops acting; the next one becomes current."""
+        """The current BO stops acting; the transition's target becomes current."""
         self._wrenches[self.current] = 0.0
         self._targets[self.current] = 0.0
-        self.current += 1
+        self.current = self.target
+        self.target = self.current + 1
+        self._heights.clear()
 
     def _alpha(self, t_s: float) -> float:
         assert self.blend_start_s is not None
@@ -339,10 +424,10 @@ class BOSequencer:
                 tuple(events),
             )
         alpha = self._alpha(t_s)
-        nxt = self.current + 1
+        nxt = self.target
         self._wrenches[nxt], ref_next = self.slots[nxt].control(t_s, state, self._dt)
         self._targets[nxt] = ref_next.wrench
-        weights = blend_weights(self.n_bos, self.current, alpha)
+        weights = blend_weights(self.n_bos, self.current, alpha, nxt)
         return Command(
             weights,
             blended_wrench(weights, self._wrenches),

@@ -48,6 +48,12 @@ class EventKind(StrEnum):
     """The simulator's ground truth marks BO ``index`` done (the referee's view, not the robot's)."""
     PROCESS_END = "process_end"
     """The last BO ended; the post-roll hold of ``post_roll_s`` follows."""
+    RECOVERY = "recovery"
+    """BO ``src`` failed (``reason``: bo_timeout, no_progress): back to BO ``dst``, try ``try``."""
+    DISTURBANCE = "disturbance"
+    """A declared disturbance begins (``what``: fixture_shift or push, and what was drawn)."""
+    DISTURBANCE_END = "disturbance_end"
+    """A disturbance is over (for a fixture shift: the fixture's true pose after it)."""
 
 
 class Outcome(StrEnum):

@@ -103,6 +103,13 @@ bos:
       learned: {model: insert, threshold: 0.80, moving_average: 8}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.01990}
     timeout_s: 15.0
+    # No progress, from the physics of the push: at full force the damping floor lets the peg go
+    # down at up to 8 N / 1000 Ns/m = 8 mm/s; a peg in the bore keeps going down, one on the flat
+    # beside the hole does not move down at all. 2 mm in 2 s (1 mm/s) tells the two apart and
+    # gives the detector 2 s after the peg reaches the floor.
+    no_progress: {min_depth_m: 0.002, window_s: 2.0}
+    # A peg that missed the hole goes back to searching for it, from where it is (twice at most).
+    recover: {back_to: find_hole, when: [timeout, no_progress], max_tries: 2}
 blending: {duration_s: 0.5, sharpness: 10.0}
 # Paper Fig. 5: E_tank(0) = 1 J, no cap; it holds. Measured (10 trials x A/B x oracle/baseline):
 # the low point, 0.53-0.67 J left, is always in move-to-pose (the arm's kinetic energy, given back

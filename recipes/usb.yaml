@@ -98,6 +98,15 @@ bos:
       learned: {model: plug, threshold: 0.80, moving_average: 8}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.01165}
     timeout_s: 15.0
+    # No progress, from the physics of the push: at full force (after the ramp) the damping
+    # floor lets the plug go down at up to 28 N / 2500 Ns/m = 11 mm/s, and the latch's peak is
+    # below the push (see force_n), so a plug in the mouth keeps going down; one resting on the
+    # board beside the mouth does not move down at all. 2 mm in 2 s (1 mm/s, a tenth of the free
+    # speed) tells the two apart, and gives the detector 2 s after the plug bottoms out.
+    no_progress: {min_depth_m: 0.002, window_s: 2.0}
+    # A plug that missed the socket goes back to searching for it, from where it is: the spiral
+    # starts again around the tool, which sits beside the mouth (twice at most).
+    recover: {back_to: find_socket, when: [timeout, no_progress], max_tries: 2}
   - kind: unplug
     gains:
       # Table I gives BO9 no stiffness. K_z = 0: a z spring would pull the plug back towards

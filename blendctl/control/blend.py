@@ -27,15 +27,17 @@ def blend_alpha(t_norm: float, sharpness: float) -> float:
     return 1.0 / (1.0 + math.exp(-sharpness * (t_norm - 0.5)))
 
 
-def blend_weights(n_bos: int, current: int, alpha: float) -> F64:
-    """w_BO for every BO of the process, (16)-(19): w_current = 1 - alpha, w_next = alpha, others 0.
+def blend_weights(n_bos: int, current: int, alpha: float, target: int | None = None) -> F64:
+    """w_BO for every BO of the process, (16)-(19): w_current = 1 - alpha, w_target = alpha, others 0.
 
-    With ``current`` the last BO (nothing to blend into) it gets weight 1.
+    ``target`` is the next BO (``current + 1``) by default; a recovery blends back into an earlier
+    one. With no BO to blend into (``current`` the last), ``current`` gets weight 1.
     """
+    dst = current + 1 if target is None else target
     w = np.zeros(n_bos)
-    if current + 1 < n_bos:
+    if dst < n_bos and dst != current:
         w[current] = 1.0 - alpha
-        w[current + 1] = alpha
+        w[dst] = alpha
     else:
         w[current] = 1.0
     return w

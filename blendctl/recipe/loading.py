@@ -270,7 +270,8 @@ def _problems(exc: ValidationError, data: object, root: yaml.Node | None) -> lis
     for err in exc.errors(include_url=False):
         raw = tuple(err["loc"])
         if err["type"] == "recipe_field":
-            raw += tuple(str(err["ctx"]["field"]).split("."))
+            # list indices in a dotted field path (bos.3.recover.back_to) are ints, as pydantic's own
+            raw += tuple(int(p) if p.isdigit() else p for p in str(err["ctx"]["field"]).split("."))
         loc = _Loc(raw)
         text = _explain(err, loc, data)
         if not loc.union:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 from blendctl.vocabulary import MODEL_FOR_KIND
@@ -171,11 +171,42 @@ class Termination(_Strict):
     )
 
 
+class NoProgress(_Strict):
+    """A BO fails when the tool tip, pressed at full force, gains too little depth (robot's own state).
+
+    Measured from proprioception only: the tool-tip height over the last ``window_s`` must fall by
+    at least ``min_depth_m``, counted once the force ramp is over. A plug that sits beside the
+    socket or a peg on the flat beside the hole stops moving down; one that goes in does not.
+    """
+
+    min_depth_m: float = Field(gt=0, description="Depth the tip must gain within window_s [m].")
+    window_s: float = Field(gt=0, description="Time over which the depth is measured [s].")
+
+
+class Recovery(_Strict):
+    """What to do when the BO fails: go back to an earlier BO and try again, a bounded number of times."""
+
+    back_to: str = Field(description="Label of an earlier BO of the sequence to return to.")
+    # "when", not "on": YAML 1.1 (PyYAML) reads a bare key ``on`` as the boolean true.
+    when: tuple[Literal["timeout", "no_progress"], ...] = Field(
+        min_length=1, description="Failures that trigger the recovery: timeout, no_progress."
+    )
+    max_tries: int = Field(ge=1, description="Recoveries from this BO at most; then the run fails [-].")
+
+
 class _BOBase(_Strict):
     name: str | None = Field(None, description="Label shown in logs; defaults to the kind.")
     gains: Gains = Field(description="UFIC gains (Table I).")
     termination: Termination = Field(default_factory=Termination, description="When the BO is done.")
-    timeout_s: float = Field(gt=0, description="The run fails if the BO has not ended after this [s].")
+    timeout_s: float = Field(
+        gt=0, description="The BO fails if it has not ended after this [s] (the run fails, or recovers)."
+    )
+    no_progress: NoProgress | None = Field(
+        None, description="The BO fails early when the tool stops going down (push-in BOs)."
+    )
+    recover: Recovery | None = Field(
+        None, description="Recovery from this BO's failure (off: a failure ends the run)."
+    )
 
     @model_validator(mode="after")
     def _termination_fits_kind(self) -> _BOBase:
@@ -214,6 +245,14 @@ class _BOBase(_Strict):
                 "termination.baseline",
                 f"kind {kind!r} ends on a learned model, so the position-threshold baseline needs "
                 "termination.baseline (axis, relative_to, op, value_m) to end it",
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _recovery_fits(self) -> _BOBase:
+        if self.recover is not None and "no_progress" in self.recover.when and self.no_progress is None:
+            raise _field_error(
+                "recover.when", "no_progress is listed but the BO declares no no_progress condition"
             )
         return self
 
@@ -453,6 +492,98 @@ class Randomisation(_Strict):
         return v
 
 
+Range = tuple[float, float]
+
+
+def _check_range(v: Range, what: str, allow_negative: bool = False) -> Range:
+    lo, hi = v
+    if lo > hi:
+        raise ValueError(f"{what}: the range [{lo}, {hi}] must have low <= high")
+    if not allow_negative and lo < 0:
+        raise ValueError(f"{what} must be non-negative, got {lo}")
+    return v
+
+
+class FixtureShift(_Strict):
+    """The fixture is bumped: it moves horizontally by a drawn distance during a BO, and stays there.
+
+    The move takes ``duration_s`` (a bumped part slides, it does not jump); the believed pose
+    does not change, so the controller learns of it only through what the robot senses.
+    """
+
+    kind: Literal["fixture_shift"] = Field(description="Disturbance kind; picks this model.")
+    during: tuple[str, ...] = Field(
+        min_length=1,
+        description="The BO during which the fixture moves: the first BO whose label or kind is listed "
+        "(a list serves several recipes, e.g. [find_socket, find_hole, find_screw]).",
+    )
+    after_s: Range = Field(description="When it starts, after the BO first becomes active, drawn [s].")
+    distance_m: Range = Field(description="Horizontal distance moved, drawn [m].")
+    direction_rad: Range = Field(
+        (-math.pi, math.pi), description="Direction of the move about base z (0: base x), drawn [rad]."
+    )
+    duration_s: float = Field(0.05, gt=0, description="Time the move takes [s].")
+
+    @field_validator("during", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: object) -> object:
+        # one label, or several; a tuple either way (strict mode takes no list for a tuple)
+        return (v,) if isinstance(v, str) else tuple(v) if isinstance(v, list) else v
+
+    @field_validator("after_s", "distance_m")
+    @classmethod
+    def _ranges(cls, v: Range, info: ValidationInfo) -> Range:
+        return _check_range(v, str(info.field_name))
+
+    @field_validator("direction_rad")
+    @classmethod
+    def _direction(cls, v: Range) -> Range:
+        return _check_range(v, "direction_rad", allow_negative=True)
+
+
+class Push(_Strict):
+    """An external force pulse on the tool during a BO: a real applied force in the simulation."""
+
+    kind: Literal["push"] = Field(description="Disturbance kind; picks this model.")
+    during: tuple[str, ...] = Field(
+        min_length=1,
+        description="The BO during which the tool is pushed: the first BO whose label or kind is listed.",
+    )
+    after_s: Range = Field(description="When the pulse starts, after the BO first becomes active, drawn [s].")
+    force_n: Range = Field(description="Magnitude of the force, drawn [N].")
+    duration_s: Range = Field(description="Length of the pulse, drawn [s].")
+    direction_rad: Range = Field(
+        (-math.pi, math.pi), description="Horizontal direction of the force about base z, drawn [rad]."
+    )
+    elevation_rad: Range = Field(
+        (0.0, 0.0), description="Angle of the force above the horizontal plane, drawn [rad]."
+    )
+
+    @field_validator("during", mode="before")
+    @classmethod
+    def _one_or_many(cls, v: object) -> object:
+        # one label, or several; a tuple either way (strict mode takes no list for a tuple)
+        return (v,) if isinstance(v, str) else tuple(v) if isinstance(v, list) else v
+
+    @field_validator("after_s", "force_n", "duration_s")
+    @classmethod
+    def _ranges(cls, v: Range, info: ValidationInfo) -> Range:
+        return _check_range(v, str(info.field_name))
+
+    @field_validator("direction_rad", "elevation_rad")
+    @classmethod
+    def _angles(cls, v: Range, info: ValidationInfo) -> Range:
+        return _check_range(v, str(info.field_name), allow_negative=True)
+
+
+Disturbance = Annotated[FixtureShift | Push, Field(discriminator="kind")]
+
+
+def disturbance_bo(during: tuple[str, ...], bos: list[BO]) -> int | None:
+    """Index of the first BO whose label or kind is in ``during`` (None: the recipe has none)."""
+    return next((i for i, bo in enumerate(bos) if bo.label in during or bo.kind in during), None)
+
+
 class Simulation(_Strict):
     """Simulation and detector settings."""
 
@@ -488,6 +619,16 @@ class Simulation(_Strict):
     )
     max_contact_force_n: float = Field(
         150.0, gt=0, description="The run stops as a controller fault above this true contact force [N]."
+    )
+    disturbances: list[Disturbance] = Field(
+        default_factory=list,
+        description="Position disturbances of each trial (fixture shift, push), drawn from the seed.",
+    )
+    recovery: bool = Field(
+        False,
+        description="Whether the BOs' declared recoveries are used, and the run goes on after a premature "
+        "transition (judged strictly, and also as completed or not). Off, as in the paper: a failure ends "
+        "the run.",
     )
 
     @field_validator("tare_window_s")
@@ -577,6 +718,26 @@ class Recipe(_Strict):
 
     # Whether each BO's termination fits its kind is checked per BO (_BOBase._termination_fits_kind),
     # so that errors name the field: bos.N.termination.learned.model.
+
+    @model_validator(mode="after")
+    def _names_known_bos(self) -> Recipe:
+        # A recovery returns to an earlier BO; a disturbance happens during a BO of this recipe.
+        labels = [bo.label for bo in self.bos]
+        for i, bo in enumerate(self.bos):
+            if bo.recover is not None and bo.recover.back_to not in labels[:i]:
+                later = bo.recover.back_to in labels
+                raise _field_error(
+                    f"bos.{i}.{bo.kind}.recover.back_to",  # the union tag, as pydantic's own paths carry it
+                    f"{bo.recover.back_to!r} is {'not before' if later else 'not a BO of'} {bo.label!r}; "
+                    f"a recovery returns to an earlier BO: {', '.join(labels[:i]) or 'none'}",
+                )
+        for j, dist in enumerate(self.simulation.disturbances):
+            if disturbance_bo(dist.during, self.bos) is None:
+                raise _field_error(
+                    f"simulation.disturbances.{j}.{dist.kind}.during",
+                    f"the recipe has no BO {' or '.join(dist.during)}; its BOs: {', '.join(labels)}",
+                )
+        return self
 
     @model_validator(mode="after")
     def _tool_serves_fixture(self) -> Recipe:

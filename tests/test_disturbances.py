@@ -1,0 +1,236 @@
+"""Position disturbances (fixture shift, push) and recovery, on real runs in MuJoCo.
+
+The runs are the touch recipe (a plate: fast) with disturbances added, and peg-lt with a policy
+made to miss the hole once (or always), so the recovery the recipe declares is what saves it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+import pytest
+import yaml
+
+from blendctl import recipe as rc
+from blendctl.errors import RecipeError
+from blendctl.executor import TrialSetup, build_trial_world, run_trial
+from blendctl.recipe import load_recipe, parse_recipe, recipes_dir
+from blendctl.runlog import read_run
+from blendctl.sim.disturbances import Disturber, DrawnShift, draw_disturbances
+from blendctl.sim.truth import GroundTruth
+from blendctl.state import F64
+from blendctl.switching.base import SwitchInput
+from blendctl.switching.oracle import OraclePolicy
+from blendctl.vocabulary import EventKind, Method
+
+
+def _data(name: str) -> dict[str, Any]:
+    return dict(yaml.safe_load((recipes_dir() / f"{name}.yaml").read_text(encoding="utf-8")))
+
+
+def _recipe(data: dict[str, Any]) -> tuple[rc.Recipe, str]:
+    text = yaml.safe_dump(data, sort_keys=False)
+    return parse_recipe(text, "test.yaml"), text
+
+
+SHIFT = {
+    "kind": "fixture_shift",
+    "during": "establish_contact",
+    "after_s": [0.1, 0.1],
+    "distance_m": [0.002, 0.002],
+    "direction_rad": [0.0, 0.0],
+    "duration_s": 0.05,
+}
+PUSH = {
+    "kind": "push",
+    "during": ["establish_contact"],
+    "after_s": [0.3, 0.3],
+    "force_n": [20.0, 20.0],
+    "duration_s": [0.2, 0.2],
+    "direction_rad": [0.0, 0.0],
+}
+
+
+def _touch_with(*disturbances: dict[str, Any]) -> tuple[rc.Recipe, str]:
+    data = _data("touch")
+    data["simulation"]["disturbances"] = list(disturbances)
+    return _recipe(data)
+
+
+def _events(log: Path, kind: EventKind) -> list[dict[str, Any]]:
+    return [e for e in read_run(log).events if e["kind"] == kind]
+
+
+def test_a_fixture_shift_moves_the_true_fixture_and_not_the_believed_one() -> None:
+    recipe, _ = _touch_with(SHIFT)
+    setup = TrialSetup.draw(recipe, 1)
+    believed, true_pose, world = build_trial_world(recipe, "A", setup)
+    drawn = draw_disturbances(recipe, 1)
+    assert isinstance(drawn[0], DrawnShift) and drawn[0].offset_m == pytest.approx((0.002, 0.0, 0.0))
+    labels = [bo.label for bo in recipe.bos]
+    disturber = Disturber(drawn, world, labels)
+    frame = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_BODY, "plate_frame")
+    mujoco.mj_forward(world.model, world.data)
+    before = world.data.xpos[frame].copy()
+    contact = labels.index("establish_contact")
+    kinds = []
+    for k in range(400):  # 0.4 s with establish_contact active from t = 0
+        kinds += [e.kind for e in disturber.step(k * 1e-3, (contact,))]
+        mujoco.mj_step(world.model, world.data)
+    assert kinds == [EventKind.DISTURBANCE, EventKind.DISTURBANCE_END]
+    np.testing.assert_allclose(world.data.xpos[frame] - before, [0.002, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(world.fixture.true_position_m(), np.add(true_pose.position_m, [0.002, 0, 0]))
+    # the truth is read in the moved frame: the old feature point is now 2 mm off in fixture x
+    old_feature = world.fixture.to_fixture_frame(np.asarray(true_pose.position_m))
+    assert np.linalg.norm(old_feature) == pytest.approx(0.002, abs=1e-9)
+    assert believed.position_m == recipe.positions.A.xyz_m  # the controller's belief is the recipe's
+
+
+def test_the_run_log_records_the_shift_and_the_true_pose_after_it(tmp_path: Path) -> None:
+    recipe, text = _touch_with(SHIFT)
+    log = tmp_path / "shift.mcap"
+    result = run_trial(recipe, text, "A", Method.ORACLE, 1, log)
+    start, end = _events(log, EventKind.DISTURBANCE), _events(log, EventKind.DISTURBANCE_END)
+    assert [e["what"] for e in start] == ["fixture_shift"] and start[0]["offset_m"] == pytest.approx(
+        [0.002, 0, 0]
+    )
+    assert end[0]["t_s"] - start[0]["t_s"] == pytest.approx(0.05, abs=1.5e-3)
+    meta = read_run(log).metadata
+    true = [float(v) for v in meta["true_feature_m"].split(",")]
+    assert end[0]["true_feature_m"] == pytest.approx(np.add(true, [0.002, 0.0, 0.0]))
+    assert meta["goal_position_m"] == ",".join(repr(float(v)) for v in recipe.positions.A.xyz_m)
+    assert result.reason in ("success", "process_not_complete")  # the plate is flat: touch still works
+
+
+def test_a_push_is_applied_as_drawn_and_the_f_ext_estimate_sees_it(tmp_path: Path) -> None:
+    recipe, text = _touch_with(PUSH)
+    log = tmp_path / "push.mcap"
+    run_trial(recipe, text, "A", Method.ORACLE, 1, log)
+    (start,), (end,) = _events(log, EventKind.DISTURBANCE), _events(log, EventKind.DISTURBANCE_END)
+    assert start["what"] == "push" and start["force_n"] == pytest.approx([20.0, 0.0, 0.0])
+    assert end["t_s"] - start["t_s"] == pytest.approx(0.2, abs=1.5e-3)
+    run = read_run(log)
+    t, f_ext = run.t_s, run.fields["wrench_ext_est"]
+    during = (t > start["t_s"] + 0.05) & (t < end["t_s"])  # the observer's 5 ms settled
+    before = (t > start["t_s"] - 0.1) & (t < start["t_s"])
+    seen = f_ext[during, 0].mean() - f_ext[before, 0].mean()
+    assert seen == pytest.approx(20.0, abs=2.0)  # the force acts on the robot along +x
+
+
+def test_every_method_meets_the_same_disturbances_for_a_seed(tmp_path: Path) -> None:
+    recipe, text = _touch_with(SHIFT, PUSH)
+    drawn = {}
+    for method in (Method.ORACLE, Method.BASELINE):
+        log = tmp_path / f"{method}.mcap"
+        run_trial(recipe, text, "A", method, 7, log)
+        drawn[method] = [
+            {k: v for k, v in e.items() if k != "t_s"} for e in _events(log, EventKind.DISTURBANCE)
+        ]
+    assert drawn[Method.ORACLE] == drawn[Method.BASELINE] and len(drawn[Method.ORACLE]) == 2
+    ranged, _ = _touch_with({**SHIFT, "distance_m": [0.0005, 0.003], "direction_rad": [-3.14, 3.14]})
+    assert draw_disturbances(ranged, 7) == draw_disturbances(ranged, 7) != draw_disturbances(ranged, 8)
+
+
+class _MissesTheHole(OraclePolicy):
+    """The oracle, except that find_hole ends at once the first ``misses`` times it starts."""
+
+    def __init__(self, truth: GroundTruth, misses: int) -> None:
+        super().__init__(truth)
+        self._misses = misses
+        self._starts = 0
+
+    def bo_started(self, index: int, bo: rc.BO) -> None:
+        super().bo_started(index, bo)
+        if bo.kind == "find_hole":
+            self._starts += 1
+
+    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+        if inp.bo.kind == "find_hole" and self._starts <= self._misses:
+            return True  # a wrong switch: the peg is still on the flat
+        return super().done(inp, start_position)
+
+
+def _peg_with_recovery() -> tuple[rc.Recipe, str]:
+    data = _data("peg-lt")
+    data["simulation"]["recovery"] = True
+    return _recipe(data)
+
+
+def test_a_run_made_to_miss_is_recovered_and_completes(tmp_path: Path) -> None:
+    recipe, text = _peg_with_recovery()
+    log = tmp_path / "miss.mcap"
+    result = run_trial(
+        recipe, text, "A", Method.ORACLE, 1, log, policy_factory=lambda truth: _MissesTheHole(truth, 1)
+    )
+    (rec,) = _events(log, EventKind.RECOVERY)
+    assert (rec["from_bo"], rec["to_bo"], rec["try"]) == ("insert", "find_hole", 1)
+    assert rec["reason"] == "no_progress"
+    assert result.success is False and result.reason == "premature_transition"  # strict: the paper's verdict
+    assert result.completed is True and result.recoveries == 1
+    outcome = read_run(log).outcome
+    assert outcome is not None and outcome["completed"] is True and outcome["recoveries"] == 1
+
+
+def test_recoveries_used_up_end_the_run_with_a_clear_reason(tmp_path: Path) -> None:
+    recipe, text = _peg_with_recovery()
+    log = tmp_path / "always.mcap"
+    result = run_trial(
+        recipe, text, "A", Method.ORACLE, 1, log, policy_factory=lambda truth: _MissesTheHole(truth, 99)
+    )
+    assert [e["try"] for e in _events(log, EventKind.RECOVERY)] == [1, 2]
+    assert result.success is False and result.completed is False
+    assert result.reason == "premature_transition"
+    assert "2 recoveries to find_hole used up" in result.detail
+
+
+def test_recovery_off_keeps_the_strict_run(tmp_path: Path) -> None:
+    """Off (the default), the same miss ends the run at the premature transition, as in the paper."""
+    recipe = load_recipe(recipes_dir() / "peg-lt.yaml")
+    assert recipe.simulation.recovery is False
+    log = tmp_path / "strict.mcap"
+    result = run_trial(
+        recipe, (recipes_dir() / "peg-lt.yaml").read_text(), "A", Method.ORACLE, 1, log,
+        policy_factory=lambda truth: _MissesTheHole(truth, 1),
+    )  # fmt: skip
+    assert result.reason == "premature_transition" and not result.completed and result.recoveries == 0
+    assert not _events(log, EventKind.RECOVERY)
+
+
+RECOVER = ("bos", 3, "recover")
+DISTURBANCES = ("simulation", "disturbances")
+BAD = [
+    (RECOVER, {"back_to": "unplug", "when": ["timeout"], "max_tries": 1}, "bos.3.recover.back_to"),
+    (RECOVER, {"back_to": "insert", "when": ["timeout"], "max_tries": 1}, "bos.3.recover.back_to"),
+    (
+        ("bos", 1, "recover"),
+        {"back_to": "find_hole", "when": ["timeout"], "max_tries": 1},
+        "bos.1.recover.back_to",
+    ),
+    (
+        ("bos", 2, "recover"),
+        {"back_to": "move_to_pose", "when": ["no_progress"], "max_tries": 1},
+        "recover.when",
+    ),
+    (DISTURBANCES, [{**SHIFT, "during": "plug"}], "simulation.disturbances.0.during"),
+    (DISTURBANCES, [{**SHIFT, "during": "find_hole", "distance_m": [-0.001, 0.002]}], "distance_m"),
+    (DISTURBANCES, [{**PUSH, "during": "insert", "force_n": [-5.0, 10.0]}], "force_n"),
+]
+
+
+@pytest.mark.parametrize(("path", "value", "field"), BAD, ids=[b[2] for b in BAD])
+def test_bad_recoveries_and_disturbances_are_refused_naming_the_field(
+    path: tuple[str | int, ...], value: object, field: str
+) -> None:
+    data = _data("peg-lt")
+    node: Any = data
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    text = yaml.safe_dump(data, sort_keys=False)
+    with pytest.raises(RecipeError) as info:
+        parse_recipe(text, "bad.yaml")
+    message = str(info.value)
+    assert field in message and "line" in message, message
