@@ -17,6 +17,7 @@ import yaml
 from blendctl import recipe as rc
 from blendctl.errors import RecipeError
 from blendctl.executor import TrialSetup, build_trial_world, run_trial
+from blendctl.experiments.plot import _mark_events, plot_run
 from blendctl.recipe import load_recipe, parse_recipe, recipes_dir
 from blendctl.runlog import read_run
 from blendctl.sim.disturbances import Disturber, DrawnShift, draw_disturbances
@@ -24,6 +25,7 @@ from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
 from blendctl.switching.oracle import OraclePolicy
+from blendctl.timeline import bo_timeline
 from blendctl.vocabulary import EventKind, Method
 
 
@@ -172,6 +174,16 @@ def test_a_run_made_to_miss_is_recovered_and_completes(tmp_path: Path) -> None:
     assert result.completed is True and result.recoveries == 1
     outcome = read_run(log).outcome
     assert outcome is not None and outcome["completed"] is True and outcome["recoveries"] == 1
+    # plot shows it: the recovery has its own mark and legend entry
+    png = plot_run(log, tmp_path / "miss.png")
+    assert png.stat().st_size > 0
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    run = read_run(log)
+    labels = [h.get_label() for h in _mark_events([ax], run, bo_timeline(run), "switch")]
+    plt.close(fig)
+    assert "recovery (back to an earlier BO)" in labels
 
 
 def test_recoveries_used_up_end_the_run_with_a_clear_reason(tmp_path: Path) -> None:

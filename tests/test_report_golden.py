@@ -34,6 +34,7 @@ FOLDER = Path("/campaign")
 
 ROW_TYPES = (
     rt.SuccessRow,
+    rt.RecoveryRow,
     rt.CompletionRow,
     rt.TankRow,
     rt.FailureRow,
@@ -63,8 +64,11 @@ def _run(
     loop_wall_s: float | None = 16.0,
     switches: tuple[rt.Switch, ...] = (),
     folder: Path = FOLDER,
+    completed: bool | None = None,
+    recoveries: int = 0,
 ) -> rt.RunRecord:
     success = reason == Outcome.SUCCESS
+    done = success if completed is None else completed
     return rt.RunRecord(
         path=str(folder / "runs" / process / f"{position}-{method}-s{seed}.mcap"),
         process=process,
@@ -82,6 +86,9 @@ def _run(
         tank_min_contact_j=tank_min_contact_j,
         loop_wall_s=loop_wall_s,
         switches=switches,
+        completed=completed,
+        recoveries=recoveries,
+        cycle_time_s=completion_s if done else None,
     )
 
 
@@ -97,6 +104,19 @@ def _usb_switches(offset_s: float) -> tuple[rt.Switch, ...]:
 
 RECORDS = (
     _run("usb", "A", Method.LEARNED, 1, completion_s=30.5, duration_s=31.0, switches=_usb_switches(0.0)),
+    # recovery on: a plug that missed went back to find_socket once and the process completed
+    _run(
+        "usb",
+        "A",
+        Method.LEARNED,
+        4,
+        "no_progress",
+        completion_s=41.0,
+        duration_s=41.5,
+        completed=True,
+        recoveries=1,
+    ),
+    _run("usb", "A", Method.LEARNED, 5, "no_progress", duration_s=60.0, completed=False, recoveries=2),
     _run(
         "usb",
         "A",
@@ -203,6 +223,7 @@ def _tables() -> dict[str, tuple[rt.Row, ...]]:
     """Every table function on :data:`RECORDS`, by table name."""
     return {
         "success": rt.success_table(RECORDS),
+        "recovery": rt.recovery_table(RECORDS),
         "completion": rt.completion_table(RECORDS),
         "tank": rt.tank_table(RECORDS),
         "failures": rt.failure_table(RECORDS),
@@ -272,6 +293,19 @@ def test_every_field_has_one_column_with_its_unit(row: type[rt.Row]) -> None:
         if suffix in ("s", "j", "ms") and not c.name.startswith("n_"):
             assert c.unit == {"s": "s", "j": "J", "ms": "ms"}[suffix], c
             assert c.title == f"{c.header} [{c.unit}]"
+
+
+def test_recovery_table_by_hand() -> None:
+    """usb A learned: 5 runs; strict 1 (seed 1), completed 2 (seeds 1, 4), 3 recoveries."""
+    row = next(
+        r for r in rt.recovery_table(RECORDS) if (r.variant, r.position, r.method) == ("usb", "A", "learned")
+    )
+    assert (row.n, row.strict, row.completed) == (5, 1, 2)
+    assert row.recoveries_per_run == pytest.approx(3 / 5)
+    assert row.cycle_s == pytest.approx((30.5 + 41.0) / 2)
+    assert row.cycle_recovered_s == pytest.approx(41.0)
+    assert row.recovery_cost_s == pytest.approx(41.0 - 30.5)
+    assert (row.strict_low, row.strict_high) == pytest.approx(rt.wilson(1, 5))
 
 
 def test_tables_count_every_run_once() -> None:

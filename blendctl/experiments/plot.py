@@ -57,6 +57,8 @@ _E_PE = PQM_NAMES.index("e_pe")
 _BOUNDARY: dict[str, Any] = {"color": "0.55", "lw": 0.7, "ls": "-", "zorder": 1.2}
 _SWITCH: dict[str, Any] = {"color": "tab:red", "lw": 1.3, "ls": "-", "zorder": 1.4}
 _TRUE_END: dict[str, Any] = {"color": "black", "lw": 1.1, "ls": (0, (3, 2)), "zorder": 1.6}
+_RECOVERY: dict[str, Any] = {"color": "tab:green", "lw": 2.0, "ls": "-", "zorder": 1.7}
+_DISTURBANCE: dict[str, Any] = {"color": "tab:purple", "lw": 1.4, "ls": "-.", "zorder": 1.7}
 _BLEND_SHADE: dict[str, Any] = {"color": "tab:blue", "alpha": 0.10, "lw": 0, "zorder": 0.5}
 _HOLD_SHADE: dict[str, Any] = {"color": "0.5", "alpha": 0.12, "lw": 0, "zorder": 0.5}
 _Line = Callable[..., None]
@@ -317,6 +319,13 @@ def _mark_events(
     if hold_s is not None:
         seen.add(EventKind.PROCESS_END)
         spans.append((hold_s, t_end, _HOLD_SHADE))
+    for ev in run.events:  # recoveries and disturbances: straight from their events
+        if ev.get("kind") == EventKind.RECOVERY:
+            seen.add(EventKind.RECOVERY)
+            lines.append((float(ev["t_s"]), _RECOVERY))
+        elif ev.get("kind") == EventKind.DISTURBANCE:
+            seen.add(EventKind.DISTURBANCE)
+            lines.append((float(ev["t_s"]), _DISTURBANCE))
     lines.sort(key=lambda mark: mark[0])  # in time order, as the events were logged
     for ax in axes:
         for a, b, style in spans:
@@ -339,4 +348,8 @@ def _mark_events(
         handles.append(Line2D([], [], **_TRUE_END, label="true BO end"))
     if EventKind.PROCESS_END in seen:
         handles.append(Patch(**_HOLD_SHADE, label="post-roll hold"))
+    if EventKind.RECOVERY in seen:
+        handles.append(Line2D([], [], **_RECOVERY, label="recovery (back to an earlier BO)"))
+    if EventKind.DISTURBANCE in seen:
+        handles.append(Line2D([], [], **_DISTURBANCE, label="disturbance (shift, push)"))
     return handles

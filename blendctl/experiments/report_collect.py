@@ -88,6 +88,11 @@ def read_record(path: Path) -> RunRecord:
         tank_min_contact_j=_tank_min_from(run, first_end_s),
         loop_wall_s=num("loop_wall_s"),
         switches=switches,
+        completed=bool(outcome["completed"]) if "completed" in outcome else None,
+        recoveries=int(outcome.get("recoveries", 0)),
+        cycle_time_s=process_end_s(run)
+        if outcome.get("completed", outcome["kind"] == Outcome.SUCCESS)
+        else None,
     )
 
 

@@ -33,6 +33,14 @@ class Section:
 SECTIONS = (
     Section("success", "Success rate (Fig. 6, Fig. 7), Wilson 95 % intervals"),
     Section(
+        "recovery",
+        "Strict and completed verdicts, recoveries and cycle time",
+        "Strict: the paper's verdict (a premature transition or a failed BO fails the run). Completed: "
+        "the goal met after the hold, recoveries allowed (recipe `simulation.recovery: true`). Cycle "
+        "time: the end of the last BO of completed runs; recovery cost: the mean cycle time of "
+        "completed runs that recovered minus that of those that did not.",
+    ),
+    Section(
         "completion",
         "Completion time of successful runs (Table III)",
         "From the start to the end of the last BO (the post-roll hold excluded); sample std.",

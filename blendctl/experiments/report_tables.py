@@ -108,6 +108,18 @@ class RunRecord:
     """The tank's minimum from the end of the first BO (move-to-pose) on: the contact-rich part [J]."""
     loop_wall_s: float | None
     switches: tuple[Switch, ...] = field(default_factory=tuple)
+    completed: bool | None = None
+    """Whether the process was completed (goal met after the hold), recoveries allowed; ``None``:
+    the log predates the completed verdict, so it equals the strict one."""
+    recoveries: int = 0
+    """Recoveries the run made (back to an earlier BO after a failure) [-]."""
+    cycle_time_s: float | None = None
+    """When the last BO ended, for completed runs (strict successes or not) [s]."""
+
+    @property
+    def is_completed(self) -> bool:
+        """The completed verdict (the strict one for logs without it)."""
+        return self.success if self.completed is None else self.completed
 
     @property
     def success(self) -> bool:
@@ -195,6 +207,47 @@ class SuccessRow(Row):
         Column("ci_low", "95 % CI low"),
         Column("ci_high", "95 % CI high"),
         Column("paper", "paper"),
+    )
+
+
+@dataclass(frozen=True)
+class RecoveryRow(Row):
+    """Strict and completed verdicts of one variant, position and method, and what recovery cost.
+
+    Strict is the paper's verdict (a premature transition or a failed BO fails the run);
+    completed counts every run whose goal was met after the hold, recoveries allowed.
+    """
+
+    variant: str
+    position: str
+    method: str
+    n: int
+    strict: int
+    strict_low: float
+    strict_high: float
+    completed: int
+    completed_low: float
+    completed_high: float
+    recoveries_per_run: float
+    cycle_s: float | None
+    cycle_recovered_s: float | None
+    recovery_cost_s: float | None
+
+    COLUMNS = (
+        Column("variant", "variant"),
+        Column("position", "position"),
+        Column("method", "method"),
+        Column("n", "runs"),
+        Column("strict", "strict"),
+        Column("strict_low", "strict CI low"),
+        Column("strict_high", "strict CI high"),
+        Column("completed", "completed"),
+        Column("completed_low", "completed CI low"),
+        Column("completed_high", "completed CI high"),
+        Column("recoveries_per_run", "recoveries per run"),
+        Column("cycle_s", "cycle time, completed", "s"),
+        Column("cycle_recovered_s", "cycle time, recovered", "s"),
+        Column("recovery_cost_s", "recovery cost", "s"),
     )
 
 
@@ -400,7 +453,7 @@ class SkippedLog:
     why: str
 
 
-TABLES = ("success", "completion", "tank", "failures", "switching", "speed", "runs", "switches")
+TABLES = ("success", "recovery", "completion", "tank", "failures", "switching", "speed", "runs", "switches")
 """The report's tables, one CSV each (its name the file's stem and the JSON key)."""
 
 
@@ -414,6 +467,7 @@ class Report:
     n_runs: int
     skipped: tuple[SkippedLog, ...]
     success: tuple[SuccessRow, ...]
+    recovery: tuple[RecoveryRow, ...]
     completion: tuple[CompletionRow, ...]
     tank: tuple[TankRow, ...]
     failures: tuple[FailureRow, ...]
@@ -506,6 +560,51 @@ def success_table(recs: Sequence[RunRecord]) -> tuple[SuccessRow, ...]:
                 k, n = sum(r.success for r in group), len(group)
                 lo, hi = wilson(k, n)
                 rows.append(SuccessRow(v, pos, m, n, k, k / n, lo, hi, PAPER_SUCCESS.get((v, m), "")))
+    return tuple(rows)
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return statistics.fmean(values) if values else None
+
+
+def recovery_table(recs: Sequence[RunRecord]) -> tuple[RecoveryRow, ...]:
+    """Strict and completed rates with Wilson 95 % intervals, recoveries per run, cycle times.
+
+    The cycle time is the end of the last BO of completed runs; the recovery cost is the mean cycle
+    time of completed runs that recovered minus that of completed runs that did not (``None``
+    where either is missing).
+    """
+    by = _by_trial_group(recs)
+    rows = []
+    for v in _variants(recs):
+        for pos in _positions(recs):
+            for m in _methods(recs):
+                group = by.get((v, pos, m), [])
+                if not group:
+                    continue
+                n = len(group)
+                strict = sum(r.success for r in group)
+                done = [r for r in group if r.is_completed]
+                cycles = [r.cycle_time_s for r in done if r.cycle_time_s is not None]
+                with_rec = [r.cycle_time_s for r in done if r.recoveries and r.cycle_time_s is not None]
+                without = [r.cycle_time_s for r in done if not r.recoveries and r.cycle_time_s is not None]
+                rec_mean, plain_mean = _mean(with_rec), _mean(without)
+                rows.append(
+                    RecoveryRow(
+                        v,
+                        pos,
+                        m,
+                        n,
+                        strict,
+                        *wilson(strict, n),
+                        len(done),
+                        *wilson(len(done), n),
+                        sum(r.recoveries for r in group) / n,
+                        _mean(cycles),
+                        rec_mean,
+                        None if rec_mean is None or plain_mean is None else rec_mean - plain_mean,
+                    )
+                )
     return tuple(rows)
 
 
