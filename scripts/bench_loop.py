@@ -39,7 +39,7 @@ import numpy as np
 
 import blendctl.executor as executor
 from blendctl.executor import TrialResult, TrialSetup, build_trial_world, run_trial
-from blendctl.recipe import Recipe, load_recipe, resolve_process
+from blendctl.recipe import Recipe, apply_overrides, load_recipe, resolve_process
 from blendctl.vocabulary import Method
 
 
@@ -103,6 +103,13 @@ def main() -> None:
     parser.add_argument("--method", default=Method.ORACLE, choices=list(Method))
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--detector-hz", type=float, nargs="*", default=[], help="learned: detector rates")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="recipe override (repeatable), e.g. simulation.recovery=true or simulation.disturbances=[...]",
+    )
     args = parser.parse_args()
     if args.method == Method.LEARNED:
         print(f"one detector call: {detector_call_ms():.2f} ms (median of 200, 1 thread)")
@@ -115,8 +122,10 @@ def main() -> None:
         rates: list[float | None] = list(args.detector_hz) or [None]
         for process, hz in ((p, r) for p in args.processes for r in rates):
             path = resolve_process(process)
-            recipe = load_recipe(path)
             text = path.read_text(encoding="utf-8")
+            recipe, text = (
+                apply_overrides(text, args.set, str(path)) if args.set else (load_recipe(path), text)
+            )
             if hz is not None:
                 data = recipe.model_dump(mode="json")
                 data["simulation"]["detector_every_n_steps"] = max(
