@@ -297,7 +297,8 @@ class BOSequencer:
         if t_s - slot.start_t > bo.timeout_s:
             return "bo_timeout", f"BO {self.current} ({bo.label}) did not end within {bo.timeout_s:g} s"
         cfg = bo.no_progress
-        if cfg is None or self.blend_start_s is not None:
+        # no_progress belongs to recovery: off, a BO fails on its timeout alone, as in the paper
+        if cfg is None or not self._recovery or self.blend_start_s is not None:
             return None
         # no_progress: the tip height over the last window_s, counted once the force ramp is over
         heights = self._heights

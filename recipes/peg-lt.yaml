@@ -107,6 +107,8 @@ bos:
     # down at up to 8 N / 1000 Ns/m = 8 mm/s; a peg in the bore keeps going down, one on the flat
     # beside the hole does not move down at all. 2 mm in 2 s (1 mm/s) tells the two apart and
     # gives the detector 2 s after the peg reaches the floor.
+    # Not found by trial: no run at any position was used to choose 2 mm, 2 s or max_tries.
+    # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
     no_progress: {min_depth_m: 0.002, window_s: 2.0}
     # A peg that missed the hole goes back to searching for it, from where it is (twice at most).
     recover: {back_to: find_hole, when: [timeout, no_progress], max_tries: 2}

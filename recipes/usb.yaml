@@ -103,6 +103,8 @@ bos:
     # below the push (see force_n), so a plug in the mouth keeps going down; one resting on the
     # board beside the mouth does not move down at all. 2 mm in 2 s (1 mm/s, a tenth of the free
     # speed) tells the two apart, and gives the detector 2 s after the plug bottoms out.
+    # Not found by trial: no run at any position was used to choose 2 mm, 2 s or max_tries.
+    # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
     no_progress: {min_depth_m: 0.002, window_s: 2.0}
     # A plug that missed the socket goes back to searching for it, from where it is: the spiral
     # starts again around the tool, which sits beside the mouth (twice at most).

@@ -223,7 +223,7 @@ def _tables() -> dict[str, tuple[rt.Row, ...]]:
     """Every table function on :data:`RECORDS`, by table name."""
     return {
         "success": rt.success_table(RECORDS),
-        "recovery": rt.recovery_table(RECORDS),
+        "recoveries": rt.recovery_table(RECORDS),
         "completion": rt.completion_table(RECORDS),
         "tank": rt.tank_table(RECORDS),
         "failures": rt.failure_table(RECORDS),

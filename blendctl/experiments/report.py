@@ -78,7 +78,7 @@ def build_report(coll: Collection) -> Report:
         n_runs=len(recs),
         skipped=tuple(SkippedLog(log, why) for log, why in coll.skipped),
         success=success_table(recs),
-        recovery=recovery_table(recs),
+        recoveries=recovery_table(recs),
         completion=completion_table(recs),
         tank=tank_table(recs),
         failures=failure_table(recs),

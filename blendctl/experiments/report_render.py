@@ -33,7 +33,7 @@ class Section:
 SECTIONS = (
     Section("success", "Success rate (Fig. 6, Fig. 7), Wilson 95 % intervals"),
     Section(
-        "recovery",
+        "recoveries",
         "Strict and completed verdicts, recoveries and cycle time",
         "Strict: the paper's verdict (a premature transition or a failed BO fails the run). Completed: "
         "the goal met after the hold, recoveries allowed (recipe `simulation.recovery: true`). Cycle "

@@ -453,7 +453,7 @@ class SkippedLog:
     why: str
 
 
-TABLES = ("success", "recovery", "completion", "tank", "failures", "switching", "speed", "runs", "switches")
+TABLES = ("success", "recoveries", "completion", "tank", "failures", "switching", "speed", "runs", "switches")
 """The report's tables, one CSV each (its name the file's stem and the JSON key)."""
 
 
@@ -467,7 +467,7 @@ class Report:
     n_runs: int
     skipped: tuple[SkippedLog, ...]
     success: tuple[SuccessRow, ...]
-    recovery: tuple[RecoveryRow, ...]
+    recoveries: tuple[RecoveryRow, ...]
     completion: tuple[CompletionRow, ...]
     tank: tuple[TankRow, ...]
     failures: tuple[FailureRow, ...]

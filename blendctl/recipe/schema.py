@@ -202,7 +202,8 @@ class _BOBase(_Strict):
         gt=0, description="The BO fails if it has not ended after this [s] (the run fails, or recovers)."
     )
     no_progress: NoProgress | None = Field(
-        None, description="The BO fails early when the tool stops going down (push-in BOs)."
+        None,
+        description="With recovery on, the BO fails early when the tool stops going down (push-in BOs).",
     )
     recover: Recovery | None = Field(
         None, description="Recovery from this BO's failure (off: a failure ends the run)."
