@@ -2,7 +2,8 @@
 
 Exit codes: 0 success, 1 a process ran and failed, 2 bad input (a message naming the file
 and the field, never a traceback), 130 interrupted. Every command turns errors into these in
-one place, :func:`_handled`.
+one place, :func:`_handled`. Help texts are plain text (``rich_markup_mode=None``): a unit such
+as "[s]" in a help string is printed as written, never read as rich markup.
 """
 
 from __future__ import annotations
@@ -16,14 +17,15 @@ from collections.abc import Callable, Iterator
 from datetime import datetime
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
-from blendctl.errors import BlendctlError
+from blendctl import code_version
+from blendctl.errors import BlendctlError, RecipeError
 from blendctl.vocabulary import (
     CAMPAIGN_METHODS,
     DEFAULT_CAMPAIGN_METHODS,
@@ -39,13 +41,48 @@ if TYPE_CHECKING:
     from blendctl.experiments.campaign import CampaignState
 
 app = typer.Typer(
-    help="Contact-rich manipulation processes on a simulated Franka Panda.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
+    rich_markup_mode=None,
     pretty_exceptions_enable=False,
 )
 out = Console()
 err = Console(stderr=True)
+
+JSON_SCHEMA_VERSION = 1
+"""Version of the JSON objects the CLI prints (``run --json``, ``inspect --json``); each carries it
+as ``schema_version``, beside ``code_version``. Raised when a key goes or changes its meaning."""
+
+CLI_WORDS = {"allow_truncated=True": "--allow-truncated"}
+"""Python arguments that library messages name, and the CLI flag a user passes instead."""
+
+
+def _json_line(obj: dict[str, object]) -> None:
+    """Print ``obj`` as one JSON line, headed by :data:`JSON_SCHEMA_VERSION` and the code version."""
+    head: dict[str, object] = {"schema_version": JSON_SCHEMA_VERSION, "code_version": code_version()}
+    sys.stdout.write(json.dumps(head | obj) + "\n")
+    sys.stdout.flush()
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"blendctl {code_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version",
+            callback=_print_version,
+            is_eager=True,
+            help="Print the version (with the git commit, or a hash of the installed source) and exit.",
+        ),
+    ] = False,
+) -> None:
+    """Contact-rich manipulation processes on a simulated Franka Panda."""  # the app's help
 
 
 class Switch(StrEnum):
@@ -61,8 +98,32 @@ RESUMABLE = ": finished runs are kept; run the same command again to go on"
 
 
 def _fail(exc: BlendctlError) -> typer.Exit:
-    err.print(f"[bold red]error:[/] {exc}", highlight=False, markup=True, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(_message(exc))}", highlight=False, soft_wrap=True)
     return typer.Exit(2)
+
+
+def _message(exc: BlendctlError) -> str:
+    """What the user reads: a recipe's problems as ``file:line: field: message`` lines."""
+    if not isinstance(exc, RecipeError):
+        return str(exc)
+    lines = [f"{exc.path}: invalid recipe"]
+    for where, what in exc.problems:
+        line, field = _line_and_field(where)
+        lines.append(f"{exc.path}:{line}: {field}{what}" if line else f"{exc.path}: {field}{what}")
+    return "\n".join(lines)
+
+
+def _line_and_field(where: str) -> tuple[str, str]:
+    """``("31", "bos.1.gains: ")`` of ``bos.1.gains (line 31)``, ``("4:7", "")`` of ``line 4,
+    column 7``, ``("", "bos.1: ")`` of a field without a line, ``("", "")`` of ``<file>``."""
+    head, sep, tail = where.rpartition(" (line ")
+    if sep and tail.endswith(")") and tail[:-1].isdigit():
+        return tail[:-1], f"{head}: "
+    if where.startswith("line "):
+        line, _, column = where.removeprefix("line ").partition(", column ")
+        if line.isdigit() and (not column or column.isdigit()):
+            return line + (f":{column}" if column else ""), ""
+    return "", "" if where == "<file>" else f"{where}: "
 
 
 def _writing(what: str) -> Callable[[OSError], str]:
@@ -109,7 +170,7 @@ def validate(
         try:
             recipe = load_recipe(path)
         except BlendctlError as exc:
-            err.print(str(exc), highlight=False, markup=False, soft_wrap=True)
+            err.print(_message(exc), highlight=False, markup=False, soft_wrap=True)
             bad += 1
             continue
         out.print(
@@ -129,8 +190,8 @@ def list_recipes() -> None:
     from blendctl.recipe import load_recipe, recipes_dir
 
     table = Table(title="shipped processes")
-    for col in ("process", "tool", "fixture", "BO sequence", "description"):
-        table.add_column(col)
+    for col in ("process", "tool, fixture", "BO sequence", "description"):  # fits 80 columns
+        table.add_column(col, overflow="fold")
     folder = recipes_dir()
     paths = sorted(folder.glob("*.yaml"))
     if not paths:  # an install without its recipes must not look like a catalogue that is empty
@@ -147,13 +208,31 @@ def list_recipes() -> None:
         try:
             r = load_recipe(path)
         except BlendctlError as exc:
-            err.print(str(exc), highlight=False, markup=False, soft_wrap=True)
+            err.print(_message(exc), highlight=False, markup=False, soft_wrap=True)
             bad += 1
             continue
-        table.add_row(r.name, r.tool, r.fixture, " → ".join(bo.label for bo in r.bos), r.description)
+        cells = (r.name, f"{r.tool}\n{r.fixture}", "\n".join(bo.label for bo in r.bos), r.description)
+        table.add_row(*map(escape, cells))
     out.print(table)
     if bad:
         raise typer.Exit(2)
+
+
+@app.command()
+def schema(
+    target: Annotated[Path | None, typer.Option("--out", help="File to write (default: print it).")] = None,
+) -> None:
+    """Print the JSON Schema of a recipe (draft 2020-12) that editors check recipe YAML with."""
+    from blendctl.files import write_atomic
+    from blendctl.recipe import json_schema
+
+    text = json.dumps(json_schema(), indent=2) + "\n"
+    if target is None:
+        sys.stdout.write(text)  # not rich: no wrapping, no markup in the descriptions
+        return
+    with _handled(oserror=_writing(str(target))):
+        write_atomic(target, text)
+    out.print(f"wrote {escape(str(target))}", highlight=False, soft_wrap=True)
 
 
 @app.command()
@@ -164,7 +243,8 @@ def run(
         Switch | None,
         typer.Option(
             "--switch",
-            help="Switching method (default: learned when the recipe's models exist, else oracle).",
+            help="Switching method (default: learned, which needs the recipe's models; oracle uses "
+            "the simulator's ground truth and runs only when asked for).",
         ),
     ] = None,
     seed: Annotated[
@@ -175,7 +255,11 @@ def run(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object per trial.")] = False,
     models: Annotated[
         Path | None,
-        typer.Option("--models", help="Folder of the learned models (default: the shipped models/)."),
+        typer.Option(
+            "--models",
+            help="Folder of the learned models (default: the shipped models/); one the recipe needs "
+            "missing there is exit 2, naming it.",
+        ),
     ] = None,
 ) -> None:
     """Run a process on the simulated Panda; one MCAP log per trial."""
@@ -200,14 +284,11 @@ def run(
 
     model_dir = models or models_dir()
     remedy = (
-        "; record, label and train them (README: tactile memory), "
-        f"or choose --switch {Method.ORACLE} or {Method.BASELINE}"
+        f"{' (--models)' if models else ' (the shipped models)'}; record, label and train them "
+        f"(README: tactile memory), or choose --switch {Method.ORACLE} or {Method.BASELINE}"
     )
     with _handled():
-        choice = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy)
-    if choice.note is not None:
-        err.print(f"note: {choice.note}", highlight=False, soft_wrap=True)
-    method = choice.method.value
+        method = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy).value
     with _handled():
         try:
             (log_dir / recipe.name).mkdir(parents=True, exist_ok=True)
@@ -238,16 +319,17 @@ def run(
             progress.update(task, completed=horizon, bo=result.reason)
             results.append(result)
             if as_json:
-                sys.stdout.write(json.dumps(result.to_json()) + "\n")
-                sys.stdout.flush()
+                _json_line(result.to_json())
     if not as_json:
         table = Table(title=f"{recipe.name} at {pos}, {method} switching")
-        for col in ("seed", "outcome", "reason", "duration \\[s]", "tank min [J]", "log"):
+        for col in ("seed", "outcome", "reason", "duration \\[s]", "tank min \\[J]"):
             table.add_column(col)
         for r in results:
             mark = "[green]success[/]" if r.success else "[red]failure[/]"
-            table.add_row(str(r.seed), mark, r.reason, f"{r.duration_s:.3f}", f"{r.tank_min_j:.3f}", r.log)
+            table.add_row(str(r.seed), mark, r.reason, f"{r.duration_s:.3f}", f"{r.tank_min_j:.3f}")
         out.print(table)
+        for r in results:  # below the table, whole: a path cut to the terminal's width is no use
+            out.print(f"log of seed {r.seed}: {escape(r.log)}", highlight=False, soft_wrap=True)
         n_ok = sum(r.success for r in results)
         out.print(f"{n_ok}/{len(results)} trials succeeded")
     if not all(r.success for r in results):
@@ -347,20 +429,47 @@ def record(
 
 
 @app.command()
-def inspect(log: Annotated[Path, typer.Argument(help="An MCAP run log.")]) -> None:
+def inspect(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log.")],
+    as_json: Annotated[
+        bool,
+        typer.Option(
+            "--json",
+            help="Print one JSON object: the summary (steps, events, outcome) and the whole metadata.",
+        ),
+    ] = False,
+    allow_truncated: Annotated[
+        bool,
+        typer.Option(
+            "--allow-truncated", help="Summarise what is readable of a truncated log (a killed run)."
+        ),
+    ] = False,
+) -> None:
     """Summarise a run log: metadata, events, outcome."""
+    from blendctl.errors import LogError
     from blendctl.runlog import read_run, summarize
 
     with _handled():
-        summary = summarize(read_run(log))
-    table = Table(title=str(log), show_header=False)
+        try:
+            run = read_run(log, allow_truncated=allow_truncated)
+        except LogError as exc:  # the library's message names its Python argument: say the flag
+            msg = str(exc)
+            for python, flag in CLI_WORDS.items():
+                msg = msg.replace(python, flag)
+            raise LogError(msg) from None
+    summary = summarize(run)
+    if as_json:
+        _json_line(summary | {"metadata": run.metadata})
+        return
+    out.print(f"run log {escape(str(log))}", highlight=False, soft_wrap=True)  # whole, not cut to a title
+    table = Table(show_header=False)
     table.add_column("key")
-    table.add_column("value")
-    for key in ("n_steps", "duration_s", "outcome", "reason", "n_events"):
-        table.add_row(key, str(summary.get(key)))
-    meta = read_run(log).metadata
+    table.add_column("value", overflow="fold")
+    for key in ("n_steps", "duration_s", "outcome", "reason", "n_events", "truncated"):
+        table.add_row(key, escape(str(summary.get(key))))
+    meta = run.metadata
     for key in ("process", "position", "method", "seed", "code_version", "bo_labels"):
-        table.add_row(key, meta.get(key, ""))
+        table.add_row(key, escape(meta.get(key, "")))
     out.print(table)
     events = Table(title="events")
     events.add_column("t \\[s]", justify="right")
@@ -385,7 +494,7 @@ def train(
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the windows and weights.")] = 0,
     budget_s: Annotated[
         float | None,
-        typer.Option("--budget-s", min=1.0, help="Wall time per model on the workers, in s (default: 140)."),
+        typer.Option("--budget-s", min=1.0, help="Wall time per model on the workers [s] (default: 140)."),
     ] = None,
     max_runs: Annotated[
         int | None,
@@ -453,37 +562,48 @@ def train(
     ):
         written = train_models(logs, out_dir, models or None, config, note=note, progress=on_epoch)
 
-    def ms(v: float | None) -> str:
-        return "-" if v is None else f"{1e3 * v:.0f}"
-
-    table = Table(
-        title=f"trained detectors (seed {seed}), written to {escape(str(out_dir))}: "
-        "leave-one-position-out replay at the chosen epoch"
-    )
-    cols = ("model", "runs", "positions", "epoch (of)", "held-out loss", "fired", "early", "missed")
-    for col in (*cols, "Δt median \\[ms]", "Δt p95 \\[ms]", "time \\[s]"):
-        table.add_column(col, justify="left" if col == "model" else "right")
-    for _, summary in written:
-        tr, det, val = summary.training, summary.detector, summary.validation
-        loss = "-" if val.loss is None else f"{val.loss:.3f}" + (" (chance!)" if val.near_chance else "")
-        table.add_row(
-            summary.model,
-            str(summary.training_data.selected_of),
-            str(len(summary.training_data.positions)),
-            f"{tr.chosen_epoch} ({tr.epochs_run})",
-            loss,
-            f"{det.fired}/{det.n_segments}",
-            str(det.early),
-            str(det.misses),
-            ms(det.delay_median_s),
-            ms(det.delay_p95_s),
-            f"{tr.training_time_s:.0f}",
-        )
-    out.print(table)
+    for table in train_tables([summary.to_json() for _, summary in written], seed, out_dir):
+        out.print(table)
     out.print(
         "Δt: fire time minus true end, each run replayed at the recipe's detector rate by the fold "
         "that did not train at its position"
     )
+
+
+def train_tables(sidecars: list[dict[str, Any]], seed: int, out_dir: Path) -> tuple[Table, Table]:
+    """``train``'s two tables, training and replay, from the models' sidecars (``NAME.json``):
+    two, so that each stays readable at 80 columns."""
+
+    def ms(v: float | None) -> str:
+        return "-" if v is None else f"{1e3 * v:.0f}"
+
+    training = Table(title=f"trained detectors (seed {seed}), written to {escape(str(out_dir))}")
+    for col in ("model", "runs", "positions", "epoch (of)", "held-out loss", "time \\[s]"):
+        training.add_column(col, justify="left" if col == "model" else "right")
+    replay = Table(title="leave-one-position-out replay at the chosen epoch")
+    for col in ("model", "fired", "early", "missed", "Δt median \\[ms]", "Δt p95 \\[ms]"):
+        replay.add_column(col, justify="left" if col == "model" else "right")
+    for side in sidecars:
+        data, tr, val, det = side["training_data"], side["training"], side["validation"], side["detector"]
+        chance = " (chance!)" if val["near_chance"] else ""
+        loss = "-" if val["loss"] is None else f"{val['loss']:.3f}{chance}"
+        training.add_row(
+            side["model"],
+            str(data["selected_of"]),
+            str(len(data["positions"])),
+            f"{tr['chosen_epoch']} ({tr['epochs_run']})",
+            loss,
+            f"{tr['training_time_s']:.0f}",
+        )
+        replay.add_row(
+            side["model"],
+            f"{det['fired']}/{det['n_segments']}",
+            str(det["early"]),
+            str(det["misses"]),
+            ms(det["delay_median_s"]),
+            ms(det["delay_p95_s"]),
+        )
+    return training, replay
 
 
 @app.command()
@@ -609,10 +729,15 @@ def campaign(
         str | None, typer.Option("--address", help="Dask scheduler address (default: start a local cluster).")
     ] = None,
     models: Annotated[
-        Path | None, typer.Option("--models", help="Folder of the learned models (default: shipped).")
+        Path | None,
+        typer.Option(
+            "--models",
+            help="Folder of the learned models (default: the shipped models/); with --methods learned, "
+            "one a variant needs missing there is exit 2, naming it.",
+        ),
     ] = None,
 ) -> None:
-    """Run the paper's protocol (Sec. III): variants x positions x methods on the same seeds.
+    """Run the paper's protocol, variants x positions x methods on the same seeds (Sec. III).
 
     Resumable: run the same command again after Ctrl-C or a crash and only the missing runs run.
     Then `blendctl report OUT`.
@@ -701,7 +826,8 @@ def report(
     """Rebuild the report from the logs alone: success (Wilson 95 % CIs), Table III, tank, failures, speed.
 
     Logs that cannot count (corrupt, truncated, interrupted, another code version) are skipped and
-    named; exit 2 only when nothing usable is left.
+    named; exit 2 when nothing usable is left, or when learned runs of different models (by their
+    files' SHA-256) would be pooled.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -740,7 +866,7 @@ def plot(
     log: Annotated[Path, typer.Argument(help="An MCAP run log (a truncated one plots too).")],
     png: Annotated[Path | None, typer.Option("--out", help="PNG to write (default: beside the log).")] = None,
 ) -> None:
-    """Draw one run as Fig. 4 / Fig. 5: blend weights, E_KE, E_PE, tank energy, detector, BO marks."""
+    """Draw one run's blend weights, E_KE, E_PE, tank energy, detector and BO marks (Fig. 4 / Fig. 5)."""
     from blendctl.experiments.plot import plot_run
 
     target = png or log.with_suffix(".png")

@@ -28,6 +28,8 @@ class PandaDynamics:
     """Rigid-body dynamics of the Panda with its tool, from the URDF text MuJoCo also compiles."""
 
     def __init__(self, urdf_xml: str) -> None:
+        self.urdf_xml = urdf_xml
+        """The URDF text the model was built from (the run log stores it)."""
         self.model = pin.buildModelFromXML(urdf_xml)
         self.data = self.model.createData()
         self.tip_frame_id = self.model.getFrameId(TIP_FRAME)

@@ -36,13 +36,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from blendctl import code_version
+from blendctl import code_version, provenance
 from blendctl import recipe as rc
 from blendctl.control.poses import orientation_error, quat_to_matrix
 from blendctl.control.pqm import ROT_TOOL_DOWN, pqm_vector
 from blendctl.control.tank import controller_power, tank_step, valve
 from blendctl.control.ufic import Reference, joint_torques
 from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
+from blendctl.foxglove import FoxgloveViews
 from blendctl.referee import Referee, RunEnded
 from blendctl.runlog import Event, RunLogWriter
 from blendctl.sequencer import BOSequencer, Command
@@ -53,7 +54,7 @@ from blendctl.sim.scene import World, build_world
 from blendctl.sim.tools import TOOLS
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64, RobotState
-from blendctl.step_record import StepRecord, step_fields
+from blendctl.step_record import StepRecord, step_fields, step_schema_name
 from blendctl.switching import SwitchingPolicy, make_policy
 from blendctl.trial import TrialSetup
 from blendctl.vocabulary import EventKind, Outcome
@@ -367,8 +368,17 @@ class _Trial:
             n_steps=math.ceil((longest_s + sim.post_roll_s) / sim.dt_s) + 1,
         )
 
+    def thresholds(self) -> list[float]:
+        """delta of each BO's learned detector (Table II), NaN where it has none."""
+        return [
+            math.nan if bo.termination.learned is None else bo.termination.learned.threshold
+            for bo in self.recipe.bos
+        ]
+
     def metadata(self, recipe_text: str, extra: Mapping[str, str] | None) -> dict[str, str]:
-        """The log's metadata: the trial's own entries, then ``extra`` (which may not replace them)."""
+        """The log's metadata: the trial's own entries and what produced the run (code, versions,
+        command, recipe and model hashes: :mod:`blendctl.provenance`), then ``extra`` (which may
+        not replace them)."""
         meta = _metadata(
             self.recipe,
             recipe_text,
@@ -379,6 +389,7 @@ class _Trial:
             self.true_pose,
             self.setup,
         )
+        meta |= provenance.run_provenance(recipe_text, self.policy.model_files())
         for key, value in (extra or {}).items():
             if key in meta:
                 raise ValueError(f"extra_metadata may not replace the trial's own entry {key!r}")
@@ -469,6 +480,7 @@ def run_trial(
     policy_factory: PolicyFactory | None = None,
     models_dir: Path | None = None,
     extra_metadata: Mapping[str, str] | None = None,
+    foxglove: bool = True,
 ) -> TrialResult:
     """Run one trial of ``recipe`` at ``position`` and log it to ``log_path``.
 
@@ -482,6 +494,8 @@ def run_trial(
         policy_factory: Builds the policy from the truth port (default: ``make_policy(method, .)``).
         models_dir: Learned switching's models (default: the shipped ``models/``).
         extra_metadata: More log metadata (a campaign's id, its overrides); never replacing the trial's.
+        foxglove: Write Foxglove's topics beside ``/step`` (:mod:`blendctl.foxglove`); off only to
+            measure what they cost.
 
     Raises:
         ModelError: The world cannot be built (a fixture below the table) or a learned model is missing.
@@ -491,7 +505,16 @@ def run_trial(
     seq, referee, policy, tank = trial.sequencer, trial.referee, trial.policy, _Tank(recipe.tank)
     dt, tau_applied, t = recipe.simulation.dt_s, np.zeros(7), 0.0
     log_path.parent.mkdir(parents=True, exist_ok=True)
-    with _InterruptLatch() as interrupt, RunLogWriter(log_path, metadata, step_fields(seq.n_bos)) as log:
+    fields, schema = step_fields(seq.n_bos), step_schema_name(seq.n_bos)
+    with (
+        _InterruptLatch() as interrupt,
+        RunLogWriter(log_path, metadata, fields, step_schema_name=schema) as log,
+    ):
+        views = (
+            FoxgloveViews(log, trial.world, trial.sensors.dyn, trial.believed, trial.thresholds())
+            if foxglove
+            else None
+        )
         loop_start = time.perf_counter()
         try:
             for k in range(trial.n_steps):
@@ -525,6 +548,8 @@ def run_trial(
                     pqm, cmd, state, wrench_applied, tau, trial.truth.wrench_true, policy, tank, rho
                 )
                 log.step(t, np.concatenate(rec))
+                if views is not None:  # Foxglove's topics, at 50 Hz
+                    views.step(t, rec)
                 if trial.disturber.drawn:  # fixture shift, push: before the physics step
                     _log_events(log, referee, t, trial.disturber.step(t, seq.active))
                 trial.step_physics(tau)

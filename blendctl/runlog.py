@@ -48,7 +48,10 @@ EVENTS_TOPIC = "/events"
 """Topic of the JSON event messages."""
 
 STEP_SCHEMA_NAME = "blendctl_msgs/msg/Step"
-"""ROS 2 type name of the step message."""
+"""ROS 2 type name of the step message of logs before the layout got its own name (still read)."""
+
+_STEP_SCHEMA_RE = re.compile(r"^blendctl_msgs/msg/Step(?:\d+Bo)?$")
+"""ROS 2 type names of step messages: ``Step<n>Bo`` names the layout of a recipe with n BOs."""
 
 EVENT_SCHEMA_NAME = "blendctl_msgs/Event"
 """Name of the JSON schema of the event messages."""
@@ -144,6 +147,11 @@ class RunLogWriter:
             ``{"pqm": 32, "wrench_cmd": 6, "q": 7}``. Names must be ROS 2 field names
             (lower case letters, digits, single underscores, starting with a letter).
         flush_rows: Step rows buffered before they are written to MCAP.
+        step_schema_name: ROS 2 type name of the step message; one name per field layout, so
+            that a viewer never meets two definitions under one name.
+
+    More channels (Foxglove's topics, :mod:`blendctl.foxglove`) are added with
+    :meth:`add_channel` and written with :meth:`message`; :meth:`attach` stores a file.
 
     Use as a context manager so an exception still leaves a valid, closed file::
 
@@ -164,7 +172,10 @@ class RunLogWriter:
         metadata: dict[str, str],
         fields: dict[str, int],
         flush_rows: int = DEFAULT_FLUSH_ROWS,
+        step_schema_name: str = STEP_SCHEMA_NAME,
     ) -> None:
+        if not _STEP_SCHEMA_RE.match(step_schema_name):
+            raise ValueError(f"step schema name {step_schema_name!r} is not blendctl_msgs/msg/Step[<n>Bo]")
         if not fields:
             raise ValueError("run log needs at least one step field")
         for name, n in fields.items():
@@ -203,7 +214,7 @@ class RunLogWriter:
             self._writer.start(profile="", library="blendctl.runlog")
             self._writer.add_metadata(METADATA_NAME, dict(metadata))
             step_schema = self._writer.register_schema(
-                STEP_SCHEMA_NAME, "ros2msg", step_msgdef(self.fields).encode()
+                step_schema_name, "ros2msg", step_msgdef(self.fields).encode()
             )
             self._step_channel = self._writer.register_channel(STEP_TOPIC, "cdr", step_schema)
             event_schema = self._writer.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _EVENT_JSON_SCHEMA)
@@ -222,6 +233,29 @@ class RunLogWriter:
     def n_steps(self) -> int:
         """Step rows logged so far (buffered ones included)."""
         return self._n_steps + self._n
+
+    def add_channel(
+        self, topic: str, schema_name: str, schema_encoding: str, schema: str | bytes, message_encoding: str
+    ) -> int:
+        """Register a further topic with its schema; the channel id for :meth:`message`."""
+        data = schema.encode() if isinstance(schema, str) else schema
+        schema_id = self._writer.register_schema(schema_name, schema_encoding, data)
+        return self._writer.register_channel(topic, message_encoding, schema_id)
+
+    def message(self, channel: int, t_s: float, data: bytes) -> None:
+        """Write one encoded message on a channel of :meth:`add_channel` at ``t_s`` [s]."""
+        self.message_ns(channel, _time_ns(t_s, "message"), data)
+
+    def message_ns(self, channel: int, t_ns: int, data: bytes) -> None:
+        """:meth:`message` at a log time in nanoseconds (the caller checked it); steps stay in order."""
+        if self._closed:
+            raise RuntimeError(f"{self.path}: message() on a closed run log")
+        self._flush_steps()
+        self._writer.add_message(channel, t_ns, data, t_ns)
+
+    def attach(self, name: str, media_type: str, data: bytes) -> None:
+        """Store a file (e.g. the URDF) as an MCAP attachment, at log time 0."""
+        self._writer.add_attachment(0, 0, name, media_type, data)
 
     def step(self, t_s: float, row: np.ndarray) -> None:
         """Log one control step.
@@ -535,7 +569,7 @@ def _find_step_channel(
         if c.topic == STEP_TOPIC
         and c.message_encoding == "cdr"
         and c.schema_id in schemas
-        and schemas[c.schema_id].name == STEP_SCHEMA_NAME
+        and _STEP_SCHEMA_RE.match(schemas[c.schema_id].name)
         and schemas[c.schema_id].encoding == "ros2msg"
     ]
     if not found:

@@ -57,3 +57,8 @@ _SIZES: dict[str, int] = {
 def step_fields(n_bos: int) -> dict[str, int]:
     """Field name -> number of float32 values of the ``/step`` record, in row order."""
     return {name: n_bos if _SIZES[name] == PER_BO else _SIZES[name] for name in StepRecord._fields}
+
+
+def step_schema_name(n_bos: int) -> str:
+    """ROS 2 type name of the ``/step`` message of a recipe with ``n_bos`` BOs: one name per layout."""
+    return f"blendctl_msgs/msg/Step{n_bos}Bo"

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./recipe.schema.json
 # peg-ht: paper Experiment I with the high-tolerance peg (Ø3 mm, 30.85 mm long, clearance
 # < 0.07 mm; hole Ø3.07 mm, 20 mm deep, 1 mm x 45 deg chamfer: blendctl/sim/fixtures/peg.py).
 # BO sequence of Sec. III.B.1: move-to-pose, establish contact, find hole, insert.

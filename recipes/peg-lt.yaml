@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./recipe.schema.json
 # peg-lt: paper Experiment I with the low-tolerance peg (Ø6 mm, 29.91 mm long, clearance
 # < 0.03 mm; hole Ø6.03 mm, 20 mm deep, 1 mm x 45 deg chamfer: blendctl/sim/fixtures/peg.py).
 # BO sequence of Sec. III.B.1: move-to-pose, establish contact, find hole, insert.

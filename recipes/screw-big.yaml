@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./recipe.schema.json
 # screw-big: Experiment III of the paper with an M8x16 socket-head screw (pitch 1.25 mm) that
 # is started in its tapped hole with 8 mm of thread still to drive, and a push-to-trigger
 # screwdriver with a 6 mm hex bit that runs only while pushed with >= 25 N.

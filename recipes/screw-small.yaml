@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./recipe.schema.json
 # screw-small: Experiment III of the paper with an M4x12 socket-head screw (pitch 0.7 mm) that
 # is started in its tapped hole with 6 mm of thread still to drive, and a push-to-trigger
 # screwdriver with a 3 mm hex bit that runs only while pushed with >= 25 N.

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./recipe.schema.json
 # touch: the shortest real process. Move above the execution position, then establish
 # contact with the plate's surface under unified force-impedance control (Table I BO1, BO2).
 name: touch

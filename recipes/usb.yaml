@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=./recipe.schema.json
 # usb: Experiment II of the paper (Sec. III.B.2). A USB-A plug on the flange is plugged into a
 # socket and unplugged again: move-to-pose, establish contact, find socket, plug, unplug
 # (Table I BO1, BO2, BO3, BO8, BO9). The socket (sim/fixtures/usb.py) has the 0.25/0.30 mm

@@ -20,6 +20,17 @@ With ``--method learned`` it also times one detector call (a 500 x 32 window, me
 calls) and, with ``--detector-hz``, repeats every process at each detector rate (the recipe's
 ``detector_every_n_steps`` set to 1000 / Hz); ``Hz`` is then the first column.
 
+With ``--views`` it also runs, interleaved, trials with and without the Foxglove topics
+(:mod:`blendctl.foxglove`) and prints what they cost: loop time per step and log size per
+simulated second, each without, with, and the change.
+
+With ``--latency`` it runs one more instrumented trial per process and prints the distribution
+of the controller's own compute per step (from the end of one ``mj_step`` to the start of the
+next, minus any wait for the detector's answer): p50, p99, p99.9 and max [us]; the detector's
+latency from window to answer and the loop's waits for it, apart; and the garbage collections
+that ran in the loop (count, longest). ``--floor`` adds the floor: ``mj_step`` plus pinocchio's
+terms of (1) on the same scene, per step. ``--json FILE`` writes every number printed.
+
 Ratios measured in one run are what to compare: the machine is shared and absolute times
 drift by tens of percent between runs.
 """
@@ -27,6 +38,9 @@ drift by tens of percent between runs.
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import resource
 import statistics
 import tempfile
 import time
@@ -68,12 +82,102 @@ def in_loop_physics_us(trial: Callable[[], TrialResult]) -> float:
         total[0] += time.perf_counter() - t0
         total[1] += 1
 
-    executor.mujoco.mj_step = timed  # type: ignore[attr-defined]
+    setattr(executor.mujoco, "mj_step", timed)  # noqa: B010 - the module attribute the loop calls
     try:
         trial()
     finally:
-        executor.mujoco.mj_step = step  # type: ignore[attr-defined]
+        setattr(executor.mujoco, "mj_step", step)  # noqa: B010
     return total[0] / max(total[1], 1) * 1e6
+
+
+def floor_us(recipe: Recipe, position: str, seed: int, n_steps: int = 5000) -> float:
+    """The floor [us/step]: ``mj_step`` plus pinocchio's terms of (1) at the measured state, nothing else."""
+    from blendctl.dynamics import PandaDynamics
+    from blendctl.sim.robot import panda_urdf_with_tool
+    from blendctl.sim.tools import TOOLS
+
+    setup = TrialSetup.draw(recipe, seed)
+    _, _, world = build_trial_world(recipe, position, setup)
+    dyn = PandaDynamics(panda_urdf_with_tool(TOOLS[recipe.tool]))
+    model, data = world.model, world.data
+    data.qpos[:7] = setup.q_start
+    mujoco.mj_forward(model, data)
+    t0 = time.perf_counter()
+    for _ in range(n_steps):
+        terms = dyn.compute(data.qpos[:7], data.qvel[:7])
+        data.ctrl[:7] = terms[3]  # gravity compensation
+        mujoco.mj_step(model, data)
+    return (time.perf_counter() - t0) / n_steps * 1e6
+
+
+def percentiles_us(samples: np.ndarray) -> dict[str, float]:
+    """p50, p99, p99.9 and max of ``samples`` [s], in us."""
+    q = np.percentile(samples, [50, 99, 99.9]) * 1e6 if samples.size else [math.nan] * 3
+    return {"p50": float(q[0]), "p99": float(q[1]), "p99.9": float(q[2]), "max": float(samples.max() * 1e6)}
+
+
+def latency(trial: Callable[[], TrialResult]) -> dict[str, Any]:
+    """One instrumented trial: controller compute per step, detector latency and waits, GC."""
+    import gc
+    from concurrent.futures import Future
+
+    from blendctl.memory.detector import Detector
+
+    stamps: list[tuple[float, float]] = []
+    waits: dict[int, float] = {}
+    calls: list[float] = []
+    collections: list[float] = []
+    step, result, predict = mujoco.mj_step, Future.result, Detector.predict_features
+    gc_start = [0.0]
+
+    def timed_step(model: Any, data: Any) -> None:
+        t0 = time.perf_counter()
+        step(model, data)
+        stamps.append((t0, time.perf_counter()))
+
+    def timed_result(self: Future[Any], timeout: float | None = None) -> Any:
+        t0 = time.perf_counter()
+        out = result(self, timeout)
+        waits[len(stamps)] = waits.get(len(stamps), 0.0) + time.perf_counter() - t0
+        return out
+
+    def timed_predict(self: Detector, features: Any) -> float:
+        t0 = time.perf_counter()
+        out = predict(self, features)
+        calls.append(time.perf_counter() - t0)
+        return out
+
+    def on_gc(phase: str, info: dict[str, Any]) -> None:
+        if phase == "start":
+            gc_start[0] = time.perf_counter()
+        else:
+            collections.append(time.perf_counter() - gc_start[0])
+
+    patches: list[tuple[Any, str, Any, Any]] = [
+        (executor.mujoco, "mj_step", timed_step, step),
+        (Future, "result", timed_result, result),
+        (Detector, "predict_features", timed_predict, predict),
+    ]
+    for owner, name, timed, _ in patches:
+        setattr(owner, name, timed)
+    gc.callbacks.append(on_gc)
+    try:
+        trial()
+    finally:
+        for owner, name, _, original in patches:
+            setattr(owner, name, original)
+        gc.callbacks.remove(on_gc)
+    t = np.asarray(stamps)
+    between = t[1:, 0] - t[:-1, 1]  # end of one mj_step to the start of the next
+    wait = np.array([waits.get(k, 0.0) for k in range(1, len(stamps))])
+    return {
+        "controller_us": percentiles_us(between - wait),
+        "detector_wait_us": {"total_ms": float(wait.sum() * 1e3), **percentiles_us(wait[wait > 0])}
+        if wait.any()
+        else None,
+        "detector_call_us": percentiles_us(np.asarray(calls)) if calls else None,
+        "gc": {"collections": len(collections), "longest_us": max(collections, default=0.0) * 1e6},
+    }
 
 
 def detector_call_ms() -> float:
@@ -94,6 +198,28 @@ def detector_call_ms() -> float:
     return statistics.median(times) * 1e3
 
 
+def print_views_cost(
+    process: str, trial: Callable[..., TrialResult], steps: int, sim_s: float, repeat: int, tmp: Path
+) -> dict[str, Any]:
+    """Loop time and log size without and with the Foxglove topics, trials interleaved."""
+    loops: dict[bool, list[float]] = {False: [], True: []}
+    size: dict[bool, float] = {}
+    for _ in range(repeat):
+        for on in (False, True):
+            loops[on].append(trial(foxglove=on).loop_wall_s)
+            size[on] = (tmp / f"{process}-{on}.mcap").stat().st_size / sim_s / 1024
+    off_us, on_us = (statistics.median(loops[on]) / steps * 1e6 for on in (False, True))
+    out = {
+        "loop_us": {"without": off_us, "with": on_us},
+        "log_kib_per_s": {"without": size[False], "with": size[True]},
+    }
+    print(
+        f"  foxglove topics: loop {off_us:.1f} -> {on_us:.1f} us/step ({on_us / off_us - 1:+.1%}); "
+        f"log {size[False]:.0f} -> {size[True]:.0f} KiB per simulated s ({size[True] / size[False] - 1:+.1%})"
+    )
+    return out
+
+
 def main() -> None:
     """Run the benchmark and print one line per process."""
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
@@ -110,9 +236,24 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="recipe override (repeatable), e.g. simulation.recovery=true or simulation.disturbances=[...]",
     )
+    parser.add_argument(
+        "--views", action="store_true", help="also time trials without the Foxglove topics against with them"
+    )
+    parser.add_argument("--floor", action="store_true", help="also time the floor: mj_step + pinocchio terms")
+    parser.add_argument("--latency", action="store_true", help="per-step controller compute distribution")
+    parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write every number to FILE")
     args = parser.parse_args()
+    report: dict[str, Any] = {
+        "method": args.method,
+        "position": args.pos,
+        "seed": args.seed,
+        "repeat": args.repeat,
+        "code_version": executor.code_version(),
+        "rows": [],
+    }
     if args.method == Method.LEARNED:
-        print(f"one detector call: {detector_call_ms():.2f} ms (median of 200, 1 thread)")
+        report["detector_call_ms"] = detector_call_ms()
+        print(f"one detector call: {report['detector_call_ms']:.2f} ms (median of 200, 1 thread)")
     head = ("process", "steps", "loop us", "physics us", "bare us", "ratio", "RTF", "best", "trial")
     print(
         f"{head[0]:12s} {head[1]:>6s} {head[2]:>8s} {head[3]:>10s} {head[4]:>8s} {head[5]:>6s} "
@@ -134,9 +275,11 @@ def main() -> None:
                 recipe = Recipe.model_validate(data)
                 process = f"{hz:g}Hz {process}"
 
-            def trial(recipe: Recipe = recipe, text: str = text, process: str = process) -> TrialResult:
-                log = Path(tmp) / f"{process}.mcap"
-                return run_trial(recipe, text, args.pos, args.method, args.seed, log)
+            def trial(
+                recipe: Recipe = recipe, text: str = text, process: str = process, foxglove: bool = True
+            ) -> TrialResult:
+                log = Path(tmp) / f"{process}-{foxglove}.mcap"
+                return run_trial(recipe, text, args.pos, args.method, args.seed, log, foxglove=foxglove)
 
             result = trial()  # warm-up: fixture imports, caches
             steps = round(result.duration_s / recipe.simulation.dt_s) + 1
@@ -155,6 +298,47 @@ def main() -> None:
                 f"{process:12s} {steps:6d} {loop_us:8.1f} {physics_us:10.1f} {bare_us:8.1f} "
                 f"{loop_us / bare_us:6.1f} {rtf:5.1f}x {best:5.1f}x {rtf_trial:5.1f}x  {result.reason}"
             )
+            row: dict[str, Any] = {
+                "process": process,
+                "steps": steps,
+                "loop_us": loop_us,
+                "physics_us": physics_us,
+                "bare_us": bare_us,
+                "rtf": rtf,
+                "rtf_best": best,
+                "rtf_trial": rtf_trial,
+                "outcome": result.reason,
+                "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            }
+            if args.floor:
+                row["floor_us"] = floor_us(recipe, args.pos, args.seed)
+                print(
+                    f"  floor (mj_step + pinocchio terms): {row['floor_us']:.1f} us/step; loop / floor "
+                    f"{loop_us / row['floor_us']:.1f}; peak memory {row['peak_rss_mib']:.0f} MiB"
+                )
+            if args.latency:
+                row["latency"] = lat = latency(trial)
+                c = lat["controller_us"]
+                print(
+                    f"  controller compute per step: p50 {c['p50']:.0f}, p99 {c['p99']:.0f}, "
+                    f"p99.9 {c['p99.9']:.0f}, max {c['max']:.0f} us; gc {lat['gc']['collections']} "
+                    f"collections, longest {lat['gc']['longest_us']:.0f} us"
+                )
+                if lat["detector_call_us"]:
+                    d, w = lat["detector_call_us"], lat["detector_wait_us"]
+                    waited = (
+                        f"waits {w['total_ms']:.0f} ms in all, max {w['max']:.0f} us" if w else "no waits"
+                    )
+                    print(
+                        f"  detector window -> answer: p50 {d['p50']:.0f}, p99 {d['p99']:.0f}, "
+                        f"max {d['max']:.0f} us; the loop's {waited}"
+                    )
+            if args.views:
+                row["views"] = print_views_cost(process, trial, steps, sim_s, args.repeat, Path(tmp))
+            report["rows"].append(row)
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import re
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -314,16 +315,33 @@ def _cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
 
 
 def _blocks(stderr: str) -> dict[str, str]:
-    """Split validate's stderr into one message block per file (``PATH: invalid recipe`` + lines)."""
+    """Split validate's stderr into one message block per file: ``PATH: invalid recipe``, then one
+    ``PATH[:LINE[:COLUMN]]: [field: ]message`` line per problem, kept without its ``PATH:``."""
     blocks: dict[str, str] = {}
     current = None
     for line in stderr.splitlines():
         if line.endswith(": invalid recipe") and not line.startswith(" "):
             current = line.removesuffix(": invalid recipe")
             blocks[current] = ""
-        elif current is not None and line.startswith("  "):
-            blocks[current] += line + "\n"
+        elif current is not None and line.startswith(f"{current}:"):
+            blocks[current] += line.removeprefix(f"{current}:") + "\n"
     return blocks
+
+
+_PROBLEM = re.compile(r"(?:(\d+)(?::\d+)?:)? (.*)")
+"""A problem line of a block: ``31: field: message``, `` field: message``, ``3:1: message``."""
+_FIELD = re.compile(r"[A-Za-z_]\w*(?:\.\w+)*")
+
+
+def _where(problem: str) -> str:
+    """The ``case.field`` a problem line names: its dotted field, else ``line N``, else ``<file>``."""
+    match = _PROBLEM.fullmatch(problem)
+    assert match is not None, problem
+    line, rest = match.groups()
+    head, sep, _ = rest.partition(": ")
+    if sep and _FIELD.fullmatch(head):
+        return head
+    return f"line {line}" if line else "<file>"
 
 
 @pytest.fixture(scope="module")
@@ -369,8 +387,7 @@ def test_message_names_file_and_field(
     path = str(bad_files[case.name])
     assert path in blocks, f"no message block for {path}"
     block = blocks[path]
-    fields = [line.strip().split(":", 1)[0] for line in block.splitlines()]
-    assert any(f == case.field or f.startswith((f"{case.field} (", f"{case.field},")) for f in fields), block
+    assert case.field in [_where(problem) for problem in block.splitlines()], block
     assert case.words in block.lower(), block
 
 
@@ -393,7 +410,7 @@ def test_field_lines_point_at_the_field(tmp_path: Path) -> None:
     assert "Traceback" not in proc.stdout + proc.stderr
     line = _line_with(text, "model: plug")
     assert f"{path}: invalid recipe" in proc.stderr
-    assert f"bos.1.termination.learned.model (line {line}): model 'plug' does not exist" in proc.stderr
+    assert f"{path}:{line}: bos.1.termination.learned.model: model 'plug' does not exist" in proc.stderr
 
 
 def test_good_and_bad_together(tmp_path: Path) -> None:
@@ -454,7 +471,7 @@ def test_tool_that_cannot_serve_the_fixture(
     assert proc.stdout == ""
     line = _line_with(text, f"tool: {tool}")
     assert f"{path}: invalid recipe" in proc.stderr
-    assert f"tool (line {line}): tool {tool!r} cannot serve fixture {fixture!r}" in proc.stderr
+    assert f"{path}:{line}: tool: tool {tool!r} cannot serve fixture {fixture!r}" in proc.stderr
 
 
 def test_tools_for_fixture_covers_the_schema() -> None:

@@ -160,6 +160,7 @@ def test_wheel_carries_code_recipes_and_models(installed: Installed) -> None:
     }
     expected |= {"blendctl/py.typed", "blendctl/models/.gitkeep"}
     expected |= {f"blendctl/recipes/{p.name}" for p in (src / "recipes").glob("*.yaml")}
+    expected.add("blendctl/recipes/recipe.schema.json")  # the editors' schema ships beside the recipes
     expected |= {
         f"blendctl/models/{p.name}"
         for pattern in ("*.safetensors", "*.json")

@@ -3,8 +3,9 @@
 :func:`collect` reads every run log under a folder (:func:`~blendctl.timeline.find_logs`:
 metadata and events; the result files a campaign writes beside them are not read), and skips and
 names what cannot count (unreadable or truncated logs, interrupted runs, other code versions or
-overrides, duplicates). Each BO's switch and true end come from the one reader of a log's BO
-timeline, :func:`~blendctl.timeline.bo_timeline`.
+overrides, duplicates). Runs of different learned models (by the files' SHA-256 in the logs'
+provenance) are refused: no report pools them. Each BO's switch and true end come from the one
+reader of a log's BO timeline, :func:`~blendctl.timeline.bo_timeline`.
 """
 
 from __future__ import annotations
@@ -19,13 +20,18 @@ from typing import Any
 
 from blendctl.errors import BlendctlError
 from blendctl.experiments.report_tables import RunRecord, Switch
+from blendctl.provenance import model_hashes
 from blendctl.runlog import RunLog, read_run
 from blendctl.timeline import bo_timeline, find_logs, process_end_s
 from blendctl.vocabulary import MODEL_FOR_KIND, TRUE_END_FLAG, Outcome
 
 
 class ReportError(BlendctlError):
-    """Nothing usable to report on (no logs, or every log skipped)."""
+    """Nothing usable to report on (no logs, or every log skipped), or runs that must not be pooled."""
+
+
+SHORT_HASH_CHARS = 12
+"""Hex digits of a model file's SHA-256 shown in the refusal to pool different models."""
 
 
 @dataclass
@@ -42,6 +48,11 @@ class Collection:
 
 def read_record(path: Path) -> RunRecord:
     """Read one log into a :class:`RunRecord`; raise :class:`BlendctlError` saying why it cannot count."""
+    return _read(path)[0]
+
+
+def _read(path: Path) -> tuple[RunRecord, dict[str, str]]:
+    """:func:`read_record`, and the SHA-256 per model file name the run loaded (none: not learned)."""
     run = read_run(path)  # LogError for unreadable, truncated, corrupt or foreign files
     meta, outcome = run.metadata, run.outcome
     if outcome is None:
@@ -55,6 +66,7 @@ def read_record(path: Path) -> RunRecord:
     try:
         seed = int(meta["seed"])
         overrides = tuple(json.loads(meta.get("overrides", "[]")))
+        models = model_hashes(meta)
     except (ValueError, TypeError) as exc:
         raise BlendctlError(f"unreadable metadata ({exc})") from None
     # one switch per BO the policy ended: BOs end in their order, so this is the events' order too
@@ -71,7 +83,7 @@ def read_record(path: Path) -> RunRecord:
         value = outcome.get(key)
         return float(value) if isinstance(value, (int, float)) and math.isfinite(value) else None
 
-    return RunRecord(
+    record = RunRecord(
         path=str(path),
         process=meta["process"],
         position=meta["position"],
@@ -94,6 +106,7 @@ def read_record(path: Path) -> RunRecord:
         if outcome.get("completed", outcome["kind"] == Outcome.SUCCESS)
         else None,
     )
+    return record, models
 
 
 def _tank_min_from(run: RunLog, t0_s: float | None) -> float | None:
@@ -131,10 +144,13 @@ def collect(
     if not paths:
         raise ReportError(f"{folder}: no *.mcap run logs here; run `blendctl campaign --out {folder}` first")
     good: list[RunRecord] = []
+    models: dict[str, dict[str, str]] = {}
     skipped: list[tuple[str, str]] = []
     for i, p in enumerate(paths):
         try:
-            good.append(read_record(p))
+            record, hashes = _read(p)
+            good.append(record)
+            models[record.path] = hashes
         except BlendctlError as exc:
             skipped.append((str(p), str(exc).removeprefix(f"{p}: ").splitlines()[0]))
         except (KeyError, IndexError, TypeError, ValueError) as exc:  # events that no blendctl run writes
@@ -164,7 +180,32 @@ def collect(
             skipped.append((r.path, f"the same trial as {records[r.key].path}; counted once"))
         else:
             records[r.key] = r
+    _refuse_mixed_models(folder, [(r.path, models[r.path]) for r in records.values()])
     return Collection(folder, list(records.values()), skipped, version, overrides)
+
+
+def _refuse_mixed_models(folder: Path, runs: list[tuple[str, dict[str, str]]]) -> None:
+    """Refuse runs whose model files of one name differ (by SHA-256), as code versions may not mix.
+
+    Args:
+        runs: Per counted log, its SHA-256 per model file name (empty: not a learned run).
+
+    Raises:
+        ReportError: A model file name has two or more hashes (each named with a log that has it).
+    """
+    logs: dict[str, dict[str, list[str]]] = {}  # file name -> sha256 -> logs
+    for path, hashes in runs:
+        for name, sha in hashes.items():
+            logs.setdefault(name, {}).setdefault(sha, []).append(path)
+    mixed = {name: by_sha for name, by_sha in sorted(logs.items()) if len(by_sha) > 1}
+    if not mixed:
+        return
+    lines = [f"{folder}: the learned runs used different models; a report pools runs of one set of models:"]
+    for name, by_sha in mixed.items():
+        for sha, paths in sorted(by_sha.items(), key=lambda kv: -len(kv[1])):
+            lines.append(f"  {name} sha256 {sha[:SHORT_HASH_CHARS]} in {len(paths)} logs, e.g. {paths[0]}")
+    lines.append("report each set of models from its own folder")
+    raise ReportError("\n".join(lines))
 
 
 def _nothing(folder: Path, skipped: list[tuple[str, str]]) -> str:

@@ -3,7 +3,8 @@
 Three rooms, one public face (``from blendctl import recipe as rc``; ``rc.Recipe``,
 ``rc.load_recipe``):
 
-- :mod:`~blendctl.recipe.schema`: the pydantic models, the one source of truth for a recipe;
+- :mod:`~blendctl.recipe.schema`: the pydantic models, the one source of truth for a recipe,
+  and the JSON Schema derived from them for editors (:func:`json_schema`);
 - :mod:`~blendctl.recipe.loading`: YAML text or file to a validated recipe, every problem in
   words naming the file, the field and its line;
 - :mod:`~blendctl.recipe.overrides`: ``--set KEY=VALUE`` overrides, the shipped ``recipes/``
@@ -25,6 +26,7 @@ from blendctl.recipe.overrides import (
 )
 from blendctl.recipe.schema import (
     BO,
+    SCHEMA_FILE,
     TOOLS_FOR_FIXTURE,
     Axis,
     Blending,
@@ -60,6 +62,7 @@ from blendctl.recipe.schema import (
     Vec3,
     Vec6,
     disturbance_bo,
+    json_schema,
 )
 from blendctl.vocabulary import BO_KINDS, MODEL_FOR_KIND
 
@@ -67,6 +70,7 @@ __all__ = [
     "BO",
     "BO_KINDS",
     "MODEL_FOR_KIND",
+    "SCHEMA_FILE",
     "TOOLS_FOR_FIXTURE",
     "Axis",
     "Blending",
@@ -103,6 +107,7 @@ __all__ = [
     "Vec6",
     "apply_overrides",
     "disturbance_bo",
+    "json_schema",
     "load_recipe",
     "models_dir",
     "parse_override",

@@ -12,10 +12,19 @@ Imports nothing heavy (pydantic only): ``blendctl validate`` never touches MuJoC
 from __future__ import annotations
 
 import math
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
-from pydantic_core import PydanticCustomError
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetJsonSchemaHandler,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema, PydanticCustomError
 
 from blendctl.vocabulary import MODEL_FOR_KIND
 
@@ -122,7 +131,7 @@ class PositionThreshold(_Strict):
 class PoseReached(_Strict):
     """Recipe condition for BOs without a model: the tool tip has arrived at the BO's target."""
 
-    kind: Literal["pose_reached"] = Field("pose_reached", description="Condition kind; picks this model.")
+    kind: Literal["pose_reached"] = Field(description="Condition kind; picks this model.")
     tolerance_m: float = Field(
         0.002,
         gt=0,
@@ -142,14 +151,14 @@ class PoseReached(_Strict):
 class RisenAbove(_Strict):
     """Recipe condition: the tool tip is higher than ``height_m`` above the execution position."""
 
-    kind: Literal["risen_above"] = Field("risen_above", description="Condition kind; picks this model.")
+    kind: Literal["risen_above"] = Field(description="Condition kind; picks this model.")
     height_m: float = Field(gt=0, description="Height above the believed position [m].")
 
 
 class Settled(_Strict):
     """Recipe condition: the BO has run ``duration_s`` and the tool tip speed is below a bound."""
 
-    kind: Literal["settled"] = Field("settled", description="Condition kind; picks this model.")
+    kind: Literal["settled"] = Field(description="Condition kind; picks this model.")
     duration_s: float = Field(gt=0, description="Minimum time in the BO [s].")
     max_speed_m_s: float = Field(0.005, gt=0, description="Tool-tip speed bound [m/s].")
 
@@ -374,6 +383,23 @@ class Pose(_Strict):
             return {"xyz_m": tuple(data[:3]), "quat_xyz": tuple(data[3:])}
         return data
 
+    @classmethod
+    def __get_pydantic_json_schema__(
+        cls, core_schema: CoreSchema, handler: GetJsonSchemaHandler, /
+    ) -> JsonSchemaValue:
+        # A recipe writes a pose as the paper does, six numbers (_from_six_numbers); the loader's
+        # strict mode takes no mapping of the two fields, so neither does the schema.
+        ref = handler(core_schema)
+        target = handler.resolve_ref_schema(ref)
+        fields = target.pop("properties")
+        for key in ("type", "required", "additionalProperties"):
+            target.pop(key)
+        items = [*fields["xyz_m"]["prefixItems"], *fields["quat_xyz"]["prefixItems"]]
+        words = ("x [m]", "y [m]", "z [m]", "qx [-]", "qy [-]", "qz [-]")
+        six = [dict(item, description=word) for item, word in zip(items, words, strict=True)]
+        target.update(type="array", prefixItems=six, minItems=len(six), maxItems=len(six))
+        return ref
+
     @field_validator("quat_xyz")
     @classmethod
     def _normalisable(cls, v: Vec3) -> Vec3:
@@ -495,6 +521,9 @@ class Randomisation(_Strict):
 
 Range = tuple[float, float]
 
+Labels = Annotated[tuple[str, ...], Field(min_length=1)]
+"""BO labels or kinds, at least one; a recipe may write one label without the list (``during: plug``)."""
+
 
 def _check_range(v: Range, what: str, allow_negative: bool = False) -> Range:
     lo, hi = v
@@ -513,8 +542,7 @@ class FixtureShift(_Strict):
     """
 
     kind: Literal["fixture_shift"] = Field(description="Disturbance kind; picks this model.")
-    during: tuple[str, ...] = Field(
-        min_length=1,
+    during: Labels = Field(
         description="The BO during which the fixture moves: the first BO whose label or kind is listed "
         "(a list serves several recipes, e.g. [find_socket, find_hole, find_screw]).",
     )
@@ -525,7 +553,7 @@ class FixtureShift(_Strict):
     )
     duration_s: float = Field(0.05, gt=0, description="Time the move takes [s].")
 
-    @field_validator("during", mode="before")
+    @field_validator("during", mode="before", json_schema_input_type=str | Labels)
     @classmethod
     def _one_or_many(cls, v: object) -> object:
         # one label, or several; a tuple either way (strict mode takes no list for a tuple)
@@ -546,8 +574,7 @@ class Push(_Strict):
     """An external force pulse on the tool during a BO: a real applied force in the simulation."""
 
     kind: Literal["push"] = Field(description="Disturbance kind; picks this model.")
-    during: tuple[str, ...] = Field(
-        min_length=1,
+    during: Labels = Field(
         description="The BO during which the tool is pushed: the first BO whose label or kind is listed.",
     )
     after_s: Range = Field(description="When the pulse starts, after the BO first becomes active, drawn [s].")
@@ -560,7 +587,7 @@ class Push(_Strict):
         (0.0, 0.0), description="Angle of the force above the horizontal plane, drawn [rad]."
     )
 
-    @field_validator("during", mode="before")
+    @field_validator("during", mode="before", json_schema_input_type=str | Labels)
     @classmethod
     def _one_or_many(cls, v: object) -> object:
         # one label, or several; a tuple either way (strict mode takes no list for a tuple)
@@ -751,3 +778,26 @@ class Recipe(_Strict):
                 f"tools for {self.fixture}: {', '.join(tools) or 'none'}",
             )
         return self
+
+
+SCHEMA_FILE = "recipe.schema.json"
+"""The committed copy of :func:`json_schema` beside the shipped recipes; each names it on its first line."""
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a recipe as YAML writes it, for editors and ``blendctl schema``.
+
+    Derived from the models, so it cannot disagree with them on fields, types, bounds, units (in
+    the descriptions) or unknown keys; a pose is six numbers, each BO union a ``oneOf`` tagged by
+    ``kind``. The cross-field rules (a kind's termination, the quaternion's norm, low <= high, the
+    tool for the fixture) are :func:`~blendctl.recipe.loading.parse_recipe`'s alone: a recipe
+    the schema accepts may still fail ``blendctl validate``.
+    """
+    schema = Recipe.model_json_schema(mode="validation")
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$comment": f"Written by `blendctl schema` from blendctl's recipe models; do not edit. "
+        f"Regenerate: blendctl schema --out recipes/{SCHEMA_FILE}",
+        **schema,
+        "title": "blendctl recipe",
+    }

@@ -95,3 +95,7 @@ class SwitchingPolicy(ABC):
     def detector_output(self) -> tuple[float, float]:
         """Latest detector output and its moving average, for the log (NaN when there is none)."""
         return math.nan, math.nan
+
+    def model_files(self) -> tuple[Path, ...]:
+        """The model files the policy loaded, for the log's provenance (none: it learned nothing)."""
+        return ()

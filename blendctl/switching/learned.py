@@ -21,6 +21,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.errors import ModelError
 from blendctl.memory.detector import Detector, MovingAverageTrigger
+from blendctl.memory.model import model_paths
 from blendctl.state import F64
 from blendctl.switching.base import (
     SwitchingPolicy,
@@ -155,3 +156,8 @@ class LearnedPolicy(SwitchingPolicy):
     def detector_output(self) -> tuple[float, float]:
         """(raw y_hat, its moving average) of the latest call; NaN when none ran in this BO."""
         return self._raw, self._smoothed
+
+    def model_files(self) -> tuple[Path, ...]:
+        """Each loaded detector's ``NAME.safetensors`` and ``NAME.json``, in BO order, once each."""
+        loaded = dict.fromkeys(p for d in self._detectors.values() for p in model_paths(d.path))
+        return tuple(loaded)

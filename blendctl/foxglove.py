@@ -1,0 +1,481 @@
+"""Foxglove-native topics of a run log: what Foxglove's 3D, Plot and Raw Messages panels understand.
+
+``/step`` keeps every control step for :func:`~blendctl.runlog.read_run`; beside it a log carries,
+at :data:`VIEW_EVERY_N_STEPS` (50 Hz of the 1 kHz loop), messages of well-known schemas:
+
+========================  =====================================  =====================================
+topic                     schema (encoding)                      content
+========================  =====================================  =====================================
+``/tf``                   ``tf2_msgs/msg/TFMessage`` (CDR)        the robot's links from pinocchio's
+                                                                 forward kinematics of the measured q,
+                                                                 the tool tip, the true and the
+                                                                 believed fixture frame
+``/joint_states``         ``sensor_msgs/msg/JointState`` (CDR)    q, q_dot, tau by the Panda's joint names
+``/wrench/commanded``     ``geometry_msgs/msg/WrenchStamped``     f'_ctrl of (20)
+``/wrench/estimated``     ``geometry_msgs/msg/WrenchStamped``     the observer's f_ext
+``/wrench/true``          ``geometry_msgs/msg/WrenchStamped``     the simulator's contact wrench (truth)
+``/pqm``                  ``blendctl_msgs/msg/Pqm`` (CDR)         the 32 PQMs of (7)-(9), by name
+``/detector``             ``blendctl_msgs/msg/Detector`` (CDR)    y_hat, its moving average, delta
+``/robot_description``    ``std_msgs/msg/String`` (CDR), once     the URDF pinocchio loads
+``/scene``                ``foxglove.SceneUpdate`` (protobuf),    the fixture and the tool as
+                          once                                   primitives, locked to their frames
+========================  =====================================  =====================================
+
+The URDF is also stored as the attachment ``robot_description.urdf``. Wrenches are expressed in the
+base frame (``world``) about the tool tip, as ``/step`` logs them.
+
+The per-step messages have a fixed layout (every string and sequence length is known when the log
+opens), so each is a byte template built once (:class:`CdrLayout`) whose numbers are written in
+place: encoding costs a few numpy copies instead of a generic serializer's per-field Python calls.
+Decoders never see the difference; ``tests/test_foxglove.py`` reads every topic with
+``mcap-ros2-support`` and ``mcap-protobuf-support``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+
+from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME
+from blendctl.state import F64
+from blendctl.vocabulary import PQM_NAMES
+
+if TYPE_CHECKING:
+    from blendctl.dynamics import PandaDynamics
+    from blendctl.runlog import RunLogWriter
+    from blendctl.sim.fixtures.base import FixturePose
+    from blendctl.sim.scene import World
+    from blendctl.step_record import StepRecord
+
+__all__ = ["VIEW_EVERY_N_STEPS", "WORLD_FRAME", "CdrLayout", "FoxgloveViews", "Msgdefs"]
+
+VIEW_EVERY_N_STEPS = 20
+"""Control steps between two messages of each Foxglove topic (50 Hz at 1 kHz)."""
+
+WORLD_FRAME = "world"
+"""Root of the frame tree: MuJoCo's world, in which the robot base stands."""
+
+FIXTURE_TRUE_FRAME = "fixture_true"
+"""Where the fixture really is (it moves when a disturbance shifts it)."""
+
+FIXTURE_BELIEVED_FRAME = "fixture_believed"
+"""Where the controller believes the fixture is (the recipe's position)."""
+
+URDF_ATTACHMENT = "robot_description.urdf"
+"""Name of the MCAP attachment holding the URDF."""
+
+_SEP = "=" * 80 + "\n"
+_HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
+_TIME = "int32 sec\nuint32 nanosec\n"
+_VECTOR3 = "float64 x\nfloat64 y\nfloat64 z\n"
+_QUATERNION = "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
+
+
+def _msgdef(main: str, *deps: tuple[str, str]) -> str:
+    """A ROS 2 message definition with its dependencies, in the concatenated ``ros2msg`` form."""
+    return main + "".join(f"{_SEP}MSG: {name}\n{text}" for name, text in deps)
+
+
+class Msgdefs:
+    """ROS 2 message definitions of the Foxglove topics (the ROS 2 interfaces, as ``ros2msg``)."""
+
+    TF_MESSAGE = _msgdef(
+        "geometry_msgs/TransformStamped[] transforms\n",
+        (
+            "geometry_msgs/TransformStamped",
+            "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/Transform transform\n",
+        ),
+        ("std_msgs/Header", _HEADER),
+        ("builtin_interfaces/Time", _TIME),
+        ("geometry_msgs/Transform", "geometry_msgs/Vector3 translation\ngeometry_msgs/Quaternion rotation\n"),
+        ("geometry_msgs/Vector3", _VECTOR3),
+        ("geometry_msgs/Quaternion", _QUATERNION),
+    )
+    JOINT_STATE = _msgdef(
+        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort\n",
+        ("std_msgs/Header", _HEADER),
+        ("builtin_interfaces/Time", _TIME),
+    )
+    WRENCH_STAMPED = _msgdef(
+        "std_msgs/Header header\ngeometry_msgs/Wrench wrench\n",
+        ("std_msgs/Header", _HEADER),
+        ("builtin_interfaces/Time", _TIME),
+        ("geometry_msgs/Wrench", "geometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n"),
+        ("geometry_msgs/Vector3", _VECTOR3),
+    )
+    STRING = "string data\n"
+    PQM = "".join(f"float32 {name}\n" for name in PQM_NAMES)
+    DETECTOR = (
+        "# y_hat of the current BO's detector, its moving average, and the threshold delta it must\n"
+        "# reach (NaN where the BO has no learned detector)\n"
+        "float32 y_hat\nfloat32 moving_average\nfloat32 threshold\n"
+    )
+
+
+class CdrLayout:
+    """A fixed-layout CDR message (little endian): constants written once, numbers in place.
+
+    Build it field by field in the message's order; every ``*_slot`` method returns the byte
+    offset to write that number (or array) at, honouring CDR's alignment (to the value's size,
+    counted from the end of the 4-byte encapsulation header). :meth:`fill` then writes values
+    into a copy of the template.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray(b"\x00\x01\x00\x00")  # encapsulation: plain CDR, little endian
+
+    def _align(self, size: int) -> None:
+        pad = (-(len(self._buf) - 4)) % size
+        self._buf.extend(b"\x00" * pad)
+
+    def uint32(self, value: int) -> None:
+        """A constant uint32 (also a sequence length)."""
+        self._align(4)
+        self._buf.extend(int(value).to_bytes(4, "little"))
+
+    def string(self, text: str) -> None:
+        """A constant string."""
+        raw = text.encode() + b"\x00"
+        self.uint32(len(raw))
+        self._buf.extend(raw)
+
+    def stamp_slot(self) -> int:
+        """A ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec); its offset."""
+        self._align(4)
+        at = len(self._buf)
+        self._buf.extend(b"\x00" * 8)
+        return at
+
+    def float64_slot(self, n: int) -> int:
+        """``n`` consecutive float64 values; the offset of the first."""
+        self._align(8)
+        at = len(self._buf)
+        self._buf.extend(b"\x00" * (8 * n))
+        return at
+
+    def float32_slot(self, n: int) -> int:
+        """``n`` consecutive float32 values; the offset of the first."""
+        self._align(4)
+        at = len(self._buf)
+        self._buf.extend(b"\x00" * (4 * n))
+        return at
+
+    def header(self, frame_id: str) -> int:
+        """A ``std_msgs/Header`` with a constant frame id; the offset of its stamp."""
+        at = self.stamp_slot()
+        self.string(frame_id)
+        return at
+
+    def template(self) -> np.ndarray:
+        """The message with every slot zero, as a uint8 array."""
+        return np.frombuffer(bytes(self._buf), dtype=np.uint8).copy()
+
+
+class _StampedTemplate:
+    """A fixed-layout CDR message with stamps and float64 runs, filled by two indexed writes.
+
+    The body after the 4-byte encapsulation header is viewed as uint32 and as float64 (CDR aligns
+    from there), so every stamp and every number is written by one fancy-indexed assignment.
+    """
+
+    def __init__(self, layout: CdrLayout, stamps: list[int], slots: list[tuple[int, int]]) -> None:
+        raw = layout.template()
+        self._size = raw.size
+        body = np.zeros(-(-(raw.size - 4) // 8) * 8, dtype=np.uint8)  # padded to whole float64s
+        body[: raw.size - 4] = raw[4:]
+        self._buf = np.concatenate((raw[:4], body))
+        self._u4 = self._buf[4:].view("<u4")
+        self._f8 = self._buf[4:].view("<f8")
+        self._sec = np.array([(at - 4) // 4 for at in stamps])
+        self._f8_index = np.concatenate([np.arange(n) + (at - 4) // 8 for at, n in slots])
+
+    def encode(self, t_ns: int, values: F64) -> bytes:
+        """The message stamped ``t_ns`` with ``values`` (every run's numbers, concatenated)."""
+        sec, nsec = divmod(t_ns, 1_000_000_000)
+        self._u4[self._sec] = sec
+        self._u4[self._sec + 1] = nsec
+        self._f8[self._f8_index] = values
+        return self._buf[: self._size].tobytes()
+
+
+def _tf_template(pairs: Sequence[tuple[str, str]]) -> _StampedTemplate:
+    """A ``TFMessage`` of the (parent, child) frame pairs; one float64 run of 7 per transform."""
+    lay = CdrLayout()
+    lay.uint32(len(pairs))
+    stamps, slots = [], []
+    for parent, child in pairs:
+        stamps.append(lay.header(parent))
+        lay.string(child)
+        slots.append((lay.float64_slot(7), 7))  # translation xyz, rotation xyzw: contiguous
+    return _StampedTemplate(lay, stamps, slots)
+
+
+def _joint_state_template(names: Sequence[str]) -> _StampedTemplate:
+    lay = CdrLayout()
+    stamp = lay.header("")
+    lay.uint32(len(names))
+    for name in names:
+        lay.string(name)
+    slots = []
+    for _ in range(3):  # position, velocity, effort
+        lay.uint32(len(names))
+        slots.append((lay.float64_slot(len(names)), len(names)))
+    return _StampedTemplate(lay, [stamp], slots)
+
+
+def _wrench_template(frame_id: str) -> _StampedTemplate:
+    lay = CdrLayout()
+    stamp = lay.header(frame_id)
+    return _StampedTemplate(lay, [stamp], [(lay.float64_slot(6), 6)])
+
+
+def _float32_template(n: int) -> tuple[np.ndarray, int]:
+    lay = CdrLayout()
+    at = lay.float32_slot(n)
+    return lay.template(), at
+
+
+def string_message(text: str) -> bytes:
+    """A ``std_msgs/msg/String`` message."""
+    lay = CdrLayout()
+    lay.string(text)
+    return lay.template().tobytes()
+
+
+def _xyzquat(position: F64, quat_wxyz: F64) -> F64:
+    """(7,) translation and quaternion x, y, z, w, as ``geometry_msgs/Transform`` orders them."""
+    w, x, y, z = quat_wxyz
+    return np.array([*position, x, y, z, w], dtype=float)
+
+
+@dataclass(frozen=True)
+class _Link:
+    parent: str
+    child: str
+    joint: int  # pinocchio joint whose liMi moves it; 0: fixed
+    fixed: F64  # (7,) placement of a fixed link in its parent link
+
+
+def _kinematic_tree(model: pin.Model) -> list[_Link]:
+    """Each link of the URDF below the base, with its parent link, from pinocchio's frames."""
+    frames = model.frames
+    links: list[_Link] = []
+    for i, f in enumerate(frames):
+        if f.type != pin.FrameType.BODY or i == 0:
+            continue
+        parent = int(f.parentFrame)
+        while parent and frames[parent].type != pin.FrameType.BODY:
+            parent = int(frames[parent].parentFrame)
+        if parent == 0:  # the root link (the base): placed in the world by the log
+            continue
+        if frames[int(f.parentFrame)].type == pin.FrameType.JOINT:  # the child link of a moving joint
+            if not (f.placement.isIdentity() and frames[parent].placement.isIdentity()):
+                raise ValueError(f"link {f.name!r}: frame off its joint, /tf would need its placement")
+            links.append(_Link(frames[parent].name, f.name, int(f.parentJoint), np.zeros(7)))
+        else:  # a fixed joint: constant placement of the child in the parent link
+            rel = frames[parent].placement.actInv(f.placement)
+            links.append(_Link(frames[parent].name, f.name, 0, pin.SE3ToXYZQUAT(rel)))
+    return links
+
+
+class FoxgloveViews:
+    """Writes a trial's Foxglove topics into its run log, every :data:`VIEW_EVERY_N_STEPS` steps.
+
+    Args:
+        log: The trial's run log (its channels are registered here).
+        world: The trial's true world (fixture pose, geometry, the robot base).
+        dyn: The controller's dynamics: its pinocchio model and the URDF text it loaded.
+        believed: The fixture pose the controller believes.
+        thresholds: delta of each BO's learned detector (NaN for none), in BO order.
+        every_n_steps: Steps between two messages of a topic.
+    """
+
+    def __init__(
+        self,
+        log: RunLogWriter,
+        world: World,
+        dyn: PandaDynamics,
+        believed: FixturePose,
+        thresholds: Sequence[float],
+        every_n_steps: int = VIEW_EVERY_N_STEPS,
+    ) -> None:
+        self._log = log
+        self._world = world
+        model = dyn.model
+        urdf_xml = dyn.urdf_xml
+        self._model = model
+        self._data = model.createData()
+        self._every = int(every_n_steps)
+        self._k = 0
+        self._thresholds = np.asarray([*thresholds, math.nan], dtype=float)  # last: the hold
+        self._fixture_body = world.model.body(world.fixture.frame_body).id
+        base = model.frames[1].name  # the URDF's root link
+        self._base_body = world.model.body(base).id
+        self._links = _kinematic_tree(model)
+        self._believed = _xyzquat(np.asarray(believed.position_m, dtype=float), believed.quaternion_wxyz())
+        pairs = [(WORLD_FRAME, base)] + [(link.parent, link.child) for link in self._links]
+        pairs += [(WORLD_FRAME, FIXTURE_TRUE_FRAME), (WORLD_FRAME, FIXTURE_BELIEVED_FRAME)]
+        self._tf = _tf_template(pairs)
+        self._tf_values = np.zeros((len(pairs), 7))
+        for j, link in enumerate(self._links, start=1):
+            if not link.joint:
+                self._tf_values[j] = link.fixed
+        self._tf_values[-1] = self._believed
+        self._joints = _joint_state_template(JOINT_NAMES)
+        self._wrench = _wrench_template(WORLD_FRAME)
+        self._pqm, self._pqm_at = _float32_template(len(PQM_NAMES))
+        self._det, self._det_at = _float32_template(3)
+
+        ros = "ros2msg"
+        self._ch_tf = log.add_channel("/tf", "tf2_msgs/msg/TFMessage", ros, Msgdefs.TF_MESSAGE, "cdr")
+        self._ch_joints = log.add_channel(
+            "/joint_states", "sensor_msgs/msg/JointState", ros, Msgdefs.JOINT_STATE, "cdr"
+        )
+        self._ch_wrench = [
+            log.add_channel(
+                f"/wrench/{name}", "geometry_msgs/msg/WrenchStamped", ros, Msgdefs.WRENCH_STAMPED, "cdr"
+            )
+            for name in ("commanded", "estimated", "true")
+        ]
+        self._ch_pqm = log.add_channel("/pqm", "blendctl_msgs/msg/Pqm", ros, Msgdefs.PQM, "cdr")
+        self._ch_det = log.add_channel(
+            "/detector", "blendctl_msgs/msg/Detector", ros, Msgdefs.DETECTOR, "cdr"
+        )
+        desc = log.add_channel("/robot_description", "std_msgs/msg/String", ros, Msgdefs.STRING, "cdr")
+        log.attach(URDF_ATTACHMENT, "application/xml", urdf_xml.encode())
+        log.message(desc, 0.0, string_message(urdf_xml))
+        scene_schema, scene = _scene(world, believed)
+        scene_ch = log.add_channel("/scene", "foxglove.SceneUpdate", "protobuf", scene_schema, "protobuf")
+        log.message(scene_ch, 0.0, scene)
+
+    def step(self, t_s: float, rec: StepRecord) -> None:
+        """Log this step's views if one is due (the first step, then every ``every_n_steps``)."""
+        k = self._k
+        self._k = k + 1
+        if k % self._every:
+            return
+        log, t_ns = self._log, round(t_s * 1e9)
+        log.message_ns(self._ch_tf, t_ns, self._tf_bytes(rec.q, t_ns))
+        log.message_ns(
+            self._ch_joints, t_ns, self._joints.encode(t_ns, np.concatenate((rec.q, rec.dq, rec.tau)))
+        )
+        for ch, wrench in zip(
+            self._ch_wrench, (rec.wrench_cmd, rec.wrench_ext_est, rec.wrench_true), strict=True
+        ):
+            log.message_ns(ch, t_ns, self._wrench.encode(t_ns, wrench))
+        pqm = self._pqm
+        pqm[self._pqm_at : self._pqm_at + 4 * len(PQM_NAMES)].view("<f4")[:] = rec.pqm
+        log.message_ns(self._ch_pqm, t_ns, pqm.tobytes())
+        det = self._det
+        active = int(rec.active_bo[0])
+        det[self._det_at : self._det_at + 12].view("<f4")[:] = (*rec.detector, self._thresholds[active])
+        log.message_ns(self._ch_det, t_ns, det.tobytes())
+
+    def _tf_bytes(self, q: F64, t_ns: int) -> bytes:
+        """The ``/tf`` message: pinocchio's joint placements at ``q``, MuJoCo's fixture and base."""
+        model, data, values = self._model, self._data, self._tf_values
+        pin.forwardKinematics(model, data, q)
+        mj = self._world.data
+        values[0] = _xyzquat(mj.xpos[self._base_body], mj.xquat[self._base_body])
+        for j, link in enumerate(self._links, start=1):
+            if link.joint:
+                values[j] = pin.SE3ToXYZQUAT(data.liMi[link.joint])
+        values[-2] = _xyzquat(mj.xpos[self._fixture_body], mj.xquat[self._fixture_body])
+        return self._tf.encode(t_ns, values.ravel())
+
+
+def tip_frame_chain(links: Sequence[tuple[str, str]]) -> list[str]:
+    """Frame ids from the world to the tool tip through ``links`` (parent, child) pairs."""
+    parent_of = {child: parent for parent, child in links}
+    chain = [TIP_FRAME]
+    while chain[-1] in parent_of:
+        chain.append(parent_of[chain[-1]])
+    return chain[::-1]
+
+
+_GEOM_TYPES = mujoco.mjtGeom
+
+
+def _scene(world: World, believed: FixturePose) -> tuple[str | bytes, bytes]:
+    """The ``/scene`` schema (a protobuf FileDescriptorSet) and its one ``SceneUpdate``.
+
+    Entities: the fixture at its true frame and, translucent, at the believed one; the geoms of
+    the fixture that stand on the world (pedestals) in the world; the tool at its tip. All
+    ``frame_locked``, so they move with their frames (a shifted fixture, the tool on the arm).
+    """
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+    from mcap_protobuf.schema import build_file_descriptor_set
+
+    model = world.model
+    data = mujoco.MjData(model)  # a fresh copy at qpos0: geoms relative to their frames
+    mujoco.mj_kinematics(model, data)
+    frame_body = model.body(world.fixture.frame_body).id
+    tip_body = world.tip_body_id
+
+    def below(body: int, root: int) -> bool:
+        while body != root and body != 0:
+            body = int(model.body_parentid[body])
+        return body == root
+
+    fixture = [g for g in sorted(world.fixture_geom_ids) if below(int(model.geom_bodyid[g]), frame_body)]
+    standing = [g for g in sorted(world.fixture_geom_ids) if g not in fixture]
+    tool = sorted(world.tool_geom_ids)
+    update = SceneUpdate()
+    for entity_id, frame, body, geoms, alpha in (
+        ("fixture", FIXTURE_TRUE_FRAME, frame_body, fixture, 1.0),
+        ("fixture_believed", FIXTURE_BELIEVED_FRAME, frame_body, fixture, 0.25),
+        ("fixture_stand", WORLD_FRAME, 0, standing, 1.0),
+        ("tool", TIP_FRAME, tip_body, tool, 1.0),
+    ):
+        entity = update.entities.add()
+        entity.id, entity.frame_id, entity.frame_locked = entity_id, frame, True
+        entity.metadata.add(key="what", value=f"{len(geoms)} MuJoCo geoms of the {entity_id.split('_')[0]}")
+        to_frame = _inverse(data.xpos[body], data.xmat[body].reshape(3, 3))
+        for g in geoms:
+            _add_primitive(entity, model, data, g, to_frame, alpha)
+    return build_file_descriptor_set(SceneUpdate).SerializeToString(), update.SerializeToString()
+
+
+def _inverse(p: F64, r: F64) -> tuple[F64, F64]:
+    return -r.T @ p, r.T
+
+
+def _add_primitive(
+    entity: Any, model: mujoco.MjModel, data: mujoco.MjData, g: int, to_frame: tuple[F64, F64], alpha: float
+) -> None:
+    """One MuJoCo geom as a Foxglove primitive of ``entity``, posed in the entity's frame."""
+    p0, r0 = to_frame
+    pos = r0 @ data.geom_xpos[g] + p0
+    rot = r0 @ data.geom_xmat[g].reshape(3, 3)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, rot.ravel())
+    size = model.geom_size[g]
+    kind = int(model.geom_type[g])
+    if kind == _GEOM_TYPES.mjGEOM_BOX:
+        prim, dims = entity.cubes.add(), 2 * size
+    elif kind in (_GEOM_TYPES.mjGEOM_CYLINDER, _GEOM_TYPES.mjGEOM_CAPSULE):
+        length = 2 * size[1] + (2 * size[0] if kind == _GEOM_TYPES.mjGEOM_CAPSULE else 0.0)
+        prim, dims = entity.cylinders.add(), np.array([2 * size[0], 2 * size[0], length])
+        prim.bottom_scale = prim.top_scale = 1.0
+    elif kind in (_GEOM_TYPES.mjGEOM_SPHERE, _GEOM_TYPES.mjGEOM_ELLIPSOID):
+        prim = entity.spheres.add()
+        dims = 2 * (size if kind == _GEOM_TYPES.mjGEOM_ELLIPSOID else np.full(3, size[0]))
+    elif kind == _GEOM_TYPES.mjGEOM_MESH:  # its bounding box, centred where MuJoCo puts it
+        aabb = model.geom_aabb[g]
+        pos = pos + rot @ aabb[:3]
+        prim, dims = entity.cubes.add(), 2 * aabb[3:]
+    else:  # planes, height fields: not part of a fixture or tool
+        return
+    prim.pose.position.x, prim.pose.position.y, prim.pose.position.z = (float(v) for v in pos)
+    o = prim.pose.orientation
+    o.w, o.x, o.y, o.z = (float(v) for v in quat)
+    prim.size.x, prim.size.y, prim.size.z = (float(v) for v in dims)
+    rgba = model.geom_rgba[g]
+    prim.color.r, prim.color.g, prim.color.b = (float(v) for v in rgba[:3])
+    prim.color.a = float(rgba[3]) * alpha
