@@ -94,7 +94,15 @@ def test_interrupted_campaign_run_again_gives_the_same_counts(
     reference: Path, tmp_path: Path, sig: signal.Signals
 ) -> None:
     out = tmp_path / "c"
-    proc = subprocess.Popen(_cli(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # default Ctrl-C handling in the child even where this suite runs with SIGINT ignored (a
+    # background job of a non-interactive shell: Python then installs no KeyboardInterrupt handler)
+    proc = subprocess.Popen(
+        _cli(out),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     deadline = time.monotonic() + 300
     workers: list[int] = []
     while len(list((out / "runs").glob("*/*.json"))) < 2:
