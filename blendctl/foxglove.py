@@ -6,8 +6,9 @@ at :data:`VIEW_EVERY_N_STEPS` (50 Hz of the 1 kHz loop), messages of well-known 
 ========================  =====================================  =====================================
 topic                     schema (encoding)                      content
 ========================  =====================================  =====================================
-``/tf``                   ``tf2_msgs/msg/TFMessage`` (CDR)        the robot's links from pinocchio's
-                                                                 forward kinematics of the measured q,
+``/tf``                   ``tf2_msgs/msg/TFMessage`` (CDR)        the robot's links at the measured q
+                                                                 (pinocchio's joint placements, each
+                                                                 turned by its angle),
                                                                  the tool tip, the true and the
                                                                  believed fixture frame
 ``/joint_states``         ``sensor_msgs/msg/JointState`` (CDR)    q, q_dot, tau by the Panda's joint names
@@ -309,8 +310,6 @@ class FoxgloveViews:
         self._world = world
         model = dyn.model
         urdf_xml = dyn.urdf_xml
-        self._model = model
-        self._data = model.createData()
         self._every = int(every_n_steps)
         self._k = 0
         self._thresholds = np.asarray([*thresholds, math.nan], dtype=float)  # last: the hold
@@ -327,6 +326,14 @@ class FoxgloveViews:
             if not link.joint:
                 self._tf_values[j] = link.fixed
         self._tf_values[-1] = self._believed
+        moving = [(j, link.joint) for j, link in enumerate(self._links, start=1) if link.joint]
+        kinds = [model.joints[joint].shortname() for _, joint in moving]
+        if not all(kind in _AXIS_OF for kind in kinds):  # the Panda's seven are all JointModelRZ
+            raise ValueError(f"/tf places revolute joints about a frame axis only, got {kinds}")
+        self._moving = np.array([j for j, _ in moving], dtype=int)
+        self._axes = np.array([_AXIS_OF[kind] for kind in kinds])
+        self._placements = np.array([pin.SE3ToXYZQUAT(model.jointPlacements[joint]) for _, joint in moving])
+        self._q_index = np.array([model.joints[joint].idx_q for _, joint in moving], dtype=int)
         self._joints = _joint_state_template(JOINT_NAMES)
         self._wrench = _wrench_template(WORLD_FRAME)
         self._pqm, self._pqm_at = _float32_template(len(PQM_NAMES))
@@ -378,16 +385,39 @@ class FoxgloveViews:
         log.message_ns(self._ch_det, t_ns, det.tobytes())
 
     def _tf_bytes(self, q: F64, t_ns: int) -> bytes:
-        """The ``/tf`` message: pinocchio's joint placements at ``q``, MuJoCo's fixture and base."""
-        model, data, values = self._model, self._data, self._tf_values
-        pin.forwardKinematics(model, data, q)
-        mj = self._world.data
-        values[0] = _xyzquat(mj.xpos[self._base_body], mj.xquat[self._base_body])
-        for j, link in enumerate(self._links, start=1):
-            if link.joint:
-                values[j] = pin.SE3ToXYZQUAT(data.liMi[link.joint])
-        values[-2] = _xyzquat(mj.xpos[self._fixture_body], mj.xquat[self._fixture_body])
+        """The ``/tf`` message: the joints' placements at ``q``, MuJoCo's fixture and base."""
+        values, mj = self._tf_values, self._world.data
+        values[self._moving] = _revolute_placements(self._placements, self._axes, q[self._q_index])
+        for row, body in ((0, self._base_body), (-2, self._fixture_body)):
+            values[row, :3] = mj.xpos[body]
+            values[row, 3:6] = mj.xquat[body, 1:]  # MuJoCo's w, x, y, z -> x, y, z, w
+            values[row, 6] = mj.xquat[body, 0]
         return self._tf.encode(t_ns, values.ravel())
+
+
+_AXIS_OF = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
+
+
+def _revolute_placements(placements: F64, axes: np.ndarray, angles: F64) -> F64:
+    """liMi of revolute joints (n, 7): each joint's placement M_j times a turn by q_j about its axis.
+
+    The translation is M_j's (a turn about the joint's own origin moves nothing there); the
+    rotation is the quaternion product q(M_j) * (sin(q_j/2) e_axis, cos(q_j/2)), in x, y, z, w.
+    """
+    half = 0.5 * np.asarray(angles)
+    s, c = np.sin(half), np.cos(half)
+    v, w = placements[:, 3:6], placements[:, 6]
+    out = placements.copy()
+    rows = np.arange(len(axes))
+    # (v, w) * (s e, c) = (w s e + c v + s v x e, w c - s v.e), e the unit axis
+    vxe = np.zeros_like(v)
+    a, b = (axes + 1) % 3, (axes + 2) % 3
+    vxe[rows, a] = v[rows, b]  # v x e_k = v_b e_a - v_a e_b for (k, a, b) cyclic
+    vxe[rows, b] = -v[rows, a]
+    out[:, 3:6] = c[:, None] * v + s[:, None] * vxe
+    out[rows, 3 + axes] += w * s
+    out[:, 6] = w * c - s * v[rows, axes]
+    return out
 
 
 def tip_frame_chain(links: Sequence[tuple[str, str]]) -> list[str]:

@@ -247,10 +247,14 @@ class RunLogWriter:
         self.message_ns(channel, _time_ns(t_s, "message"), data)
 
     def message_ns(self, channel: int, t_ns: int, data: bytes) -> None:
-        """:meth:`message` at a log time in nanoseconds (the caller checked it); steps stay in order."""
+        """:meth:`message` at a log time in nanoseconds (the caller checked it).
+
+        Buffered step rows are not flushed first: in the file such a message may precede steps of
+        earlier log times (MCAP readers order by the chunk's message index; ``read_run`` reads
+        ``/step`` and ``/events`` only, which stay in order).
+        """
         if self._closed:
             raise RuntimeError(f"{self.path}: message() on a closed run log")
-        self._flush_steps()
         self._writer.add_message(channel, t_ns, data, t_ns)
 
     def attach(self, name: str, media_type: str, data: bytes) -> None:

@@ -201,20 +201,47 @@ def detector_call_ms() -> float:
 def print_views_cost(
     process: str, trial: Callable[..., TrialResult], steps: int, sim_s: float, repeat: int, tmp: Path
 ) -> dict[str, Any]:
-    """Loop time and log size without and with the Foxglove topics, trials interleaved."""
+    """Loop time and log size without and with the Foxglove topics, trials interleaved.
+
+    Beside the difference of the two loop times (which the machine's drift between trials blurs),
+    the time spent inside ``FoxgloveViews.step`` is measured in the trials with the topics, as a
+    share of their own loop time: the same trial, so drift cancels.
+    """
+    from blendctl.foxglove import FoxgloveViews
+
     loops: dict[bool, list[float]] = {False: [], True: []}
     size: dict[bool, float] = {}
-    for _ in range(repeat):
-        for on in (False, True):
-            loops[on].append(trial(foxglove=on).loop_wall_s)
-            size[on] = (tmp / f"{process}-{on}.mcap").stat().st_size / sim_s / 1024
+    inside = [0.0]
+    step = FoxgloveViews.step
+
+    def timed(self: FoxgloveViews, t_s: float, rec: Any) -> None:
+        t0 = time.perf_counter()
+        step(self, t_s, rec)
+        inside[0] += time.perf_counter() - t0
+
+    shares = []
+    setattr(FoxgloveViews, "step", timed)  # noqa: B010 - the method the loop calls
+    try:
+        for _ in range(repeat):
+            for on in (False, True):
+                inside[0] = 0.0
+                wall = trial(foxglove=on).loop_wall_s
+                loops[on].append(wall)
+                if on:
+                    shares.append(inside[0] / (wall - inside[0]))
+                size[on] = (tmp / f"{process}-{on}.mcap").stat().st_size / sim_s / 1024
+    finally:
+        setattr(FoxgloveViews, "step", step)  # noqa: B010
+    share = statistics.median(shares)
     off_us, on_us = (statistics.median(loops[on]) / steps * 1e6 for on in (False, True))
     out = {
         "loop_us": {"without": off_us, "with": on_us},
+        "inside_views_share": share,
         "log_kib_per_s": {"without": size[False], "with": size[True]},
     }
     print(
         f"  foxglove topics: loop {off_us:.1f} -> {on_us:.1f} us/step ({on_us / off_us - 1:+.1%}); "
+        f"inside them {share:.1%} of the rest of the loop; "
         f"log {size[False]:.0f} -> {size[True]:.0f} KiB per simulated s ({size[True] / size[False] - 1:+.1%})"
     )
     return out

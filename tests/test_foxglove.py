@@ -29,6 +29,7 @@ from blendctl.foxglove import (
     VIEW_EVERY_N_STEPS,
     WORLD_FRAME,
     Msgdefs,
+    _revolute_placements,
     _tf_template,
     tip_frame_chain,
 )
@@ -254,3 +255,16 @@ def test_the_shipped_layout_reads_topics_and_fields_the_log_has(logged: dict[str
     (urdf,) = [cfg["layers"]["panda"] for cfg in panels.values() if "layers" in cfg]
     assert urdf["layerId"] == "foxglove.Urdf" and urdf["topic"] in first
     assert panels["RawMessages!events"]["topicPath"] in first
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_revolute_placements_are_pinocchios_joint_placement_times_the_turn(axis: int) -> None:
+    rng = np.random.default_rng(axis)
+    placements = np.array([pin.SE3ToXYZQUAT(pin.SE3.Random()) for _ in range(6)])
+    angles = rng.uniform(-3.0, 3.0, 6)
+    got = _revolute_placements(placements, np.full(6, axis), angles)
+    for m, q, out in zip(placements, angles, got, strict=True):
+        turn = np.zeros(3)
+        turn[axis] = q
+        expected = pin.XYZQUATToSE3(m) * pin.SE3(pin.exp3(turn), np.zeros(3))
+        np.testing.assert_allclose(pin.XYZQUATToSE3(out).homogeneous, expected.homogeneous, atol=1e-12)
