@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
+from test_disturbances import SHIFT  # the 2 mm shift in establish contact
 
 from blendctl.executor import run_trial
 from blendctl.foxglove import (
@@ -39,14 +40,6 @@ from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME
 from blendctl.vocabulary import PQM_NAMES, EventKind, Method
 
 REPO = Path(__file__).resolve().parent.parent
-SHIFT = {
-    "kind": "fixture_shift",
-    "during": "establish_contact",
-    "after_s": [0.1, 0.1],
-    "distance_m": [0.002, 0.002],
-    "direction_rad": [0.0, 0.0],
-    "duration_s": 0.05,
-}
 TOPICS = {
     "/tf": "tf2_msgs/msg/TFMessage",
     "/joint_states": "sensor_msgs/msg/JointState",
