@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import statistics
 from collections import defaultdict
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
@@ -547,19 +547,24 @@ def decided_by(method: str, kind: str, model: str | None) -> str:
     return "position threshold" if method == Method.BASELINE else method
 
 
-def success_table(recs: Sequence[RunRecord]) -> tuple[SuccessRow, ...]:
-    """Success per variant, position and method with Wilson 95 % score intervals (Fig. 6, Fig. 7)."""
+def _cells(recs: Sequence[RunRecord]) -> Iterator[tuple[str, str, str, list[RunRecord]]]:
+    """(variant, position, method, runs) of every non-empty cell, in the report's order."""
     by = _by_trial_group(recs)
-    rows = []
     for v in _variants(recs):
         for pos in _positions(recs):
             for m in _methods(recs):
                 group = by.get((v, pos, m), [])
-                if not group:
-                    continue
-                k, n = sum(r.success for r in group), len(group)
-                lo, hi = wilson(k, n)
-                rows.append(SuccessRow(v, pos, m, n, k, k / n, lo, hi, PAPER_SUCCESS.get((v, m), "")))
+                if group:
+                    yield v, pos, m, group
+
+
+def success_table(recs: Sequence[RunRecord]) -> tuple[SuccessRow, ...]:
+    """Success per variant, position and method with Wilson 95 % score intervals (Fig. 6, Fig. 7)."""
+    rows = []
+    for v, pos, m, group in _cells(recs):
+        k, n = sum(r.success for r in group), len(group)
+        lo, hi = wilson(k, n)
+        rows.append(SuccessRow(v, pos, m, n, k, k / n, lo, hi, PAPER_SUCCESS.get((v, m), "")))
     return tuple(rows)
 
 
@@ -574,37 +579,31 @@ def recovery_table(recs: Sequence[RunRecord]) -> tuple[RecoveryRow, ...]:
     time of completed runs that recovered minus that of completed runs that did not (``None``
     where either is missing).
     """
-    by = _by_trial_group(recs)
     rows = []
-    for v in _variants(recs):
-        for pos in _positions(recs):
-            for m in _methods(recs):
-                group = by.get((v, pos, m), [])
-                if not group:
-                    continue
-                n = len(group)
-                strict = sum(r.success for r in group)
-                done = [r for r in group if r.is_completed]
-                cycles = [r.cycle_time_s for r in done if r.cycle_time_s is not None]
-                with_rec = [r.cycle_time_s for r in done if r.recoveries and r.cycle_time_s is not None]
-                without = [r.cycle_time_s for r in done if not r.recoveries and r.cycle_time_s is not None]
-                rec_mean, plain_mean = _mean(with_rec), _mean(without)
-                rows.append(
-                    RecoveryRow(
-                        v,
-                        pos,
-                        m,
-                        n,
-                        strict,
-                        *wilson(strict, n),
-                        len(done),
-                        *wilson(len(done), n),
-                        sum(r.recoveries for r in group) / n,
-                        _mean(cycles),
-                        rec_mean,
-                        None if rec_mean is None or plain_mean is None else rec_mean - plain_mean,
-                    )
-                )
+    for v, pos, m, group in _cells(recs):
+        n = len(group)
+        strict = sum(r.success for r in group)
+        done = [r for r in group if r.is_completed]
+        cycles = [r.cycle_time_s for r in done if r.cycle_time_s is not None]
+        with_rec = [r.cycle_time_s for r in done if r.recoveries and r.cycle_time_s is not None]
+        without = [r.cycle_time_s for r in done if not r.recoveries and r.cycle_time_s is not None]
+        rec_mean, plain_mean = _mean(with_rec), _mean(without)
+        rows.append(
+            RecoveryRow(
+                v,
+                pos,
+                m,
+                n,
+                strict,
+                *wilson(strict, n),
+                len(done),
+                *wilson(len(done), n),
+                sum(r.recoveries for r in group) / n,
+                _mean(cycles),
+                rec_mean,
+                None if rec_mean is None or plain_mean is None else rec_mean - plain_mean,
+            )
+        )
     return tuple(rows)
 
 
