@@ -1,7 +1,8 @@
 """Foxglove-native topics of a run log: what Foxglove's 3D, Plot and Raw Messages panels understand.
 
-``/step`` keeps every control step for :func:`~blendctl.runlog.read_run`; beside it a log carries,
-at :data:`VIEW_EVERY_N_STEPS` (50 Hz of the 1 kHz loop), messages of well-known schemas:
+``/step`` keeps every control step for :func:`~blendctl.runlog.read_run`, in batches of rows that
+Foxglove decodes but cannot plot against time; beside it a log carries, at
+:data:`VIEW_EVERY_N_STEPS` (50 Hz of the 1 kHz loop), messages of well-known schemas:
 
 ========================  =====================================  =====================================
 topic                     schema (encoding)                      content
@@ -17,6 +18,8 @@ topic                     schema (encoding)                      content
 ``/wrench/true``          ``geometry_msgs/msg/WrenchStamped``     the simulator's contact wrench (truth)
 ``/pqm``                  ``blendctl_msgs/msg/Pqm`` (CDR)         the 32 PQMs of (7)-(9), by name
 ``/detector``             ``blendctl_msgs/msg/Detector`` (CDR)    y_hat, its moving average, delta
+``/blend``                ``blendctl_msgs/msg/Blend`` (CDR)       w_BO of (16)-(19) per BO, the current
+                                                                 BO, E_tank of (25) and the valve rho
 ``/robot_description``    ``std_msgs/msg/String`` (CDR), once     the URDF pinocchio loads
 ``/scene``                ``foxglove.SceneUpdate`` (protobuf),    the fixture and the tool as
                           once                                   primitives, locked to their frames
@@ -117,6 +120,14 @@ class Msgdefs:
         "# reach (NaN where the BO has no learned detector)\n"
         "float32 y_hat\nfloat32 moving_average\nfloat32 threshold\n"
     )
+    BLEND = (
+        "# blend weight w_BO of (16)-(19) of each BO of the recipe, in recipe order\n"
+        "float32[] weights\n"
+        "# index of the current BO (the number of BOs during the post-roll hold)\n"
+        "uint32 active_bo\n"
+        "# energy tank of (25)-(27): E_tank [J] and the valve rho that gated the wrench (1 open, 0 closed)\n"
+        "float32 tank_energy_j\nfloat32 valve\n"
+    )
 
 
 class CdrLayout:
@@ -158,6 +169,13 @@ class CdrLayout:
         self._align(8)
         at = len(self._buf)
         self._buf.extend(b"\x00" * (8 * n))
+        return at
+
+    def uint32_slot(self) -> int:
+        """One uint32 value; its offset."""
+        self._align(4)
+        at = len(self._buf)
+        self._buf.extend(b"\x00" * 4)
         return at
 
     def float32_slot(self, n: int) -> int:
@@ -242,6 +260,31 @@ def _float32_template(n: int) -> tuple[np.ndarray, int]:
     return lay.template(), at
 
 
+@dataclass(frozen=True)
+class _BlendTemplate:
+    """The ``blendctl_msgs/msg/Blend`` message of a recipe with ``n_bos`` BOs, written in place."""
+
+    buf: np.ndarray  # the message, uint8
+    weights: np.ndarray  # (n_bos,) float32 view of w_BO
+    active: np.ndarray  # (1,) uint32 view of the current BO
+    tank: np.ndarray  # (2,) float32 view of E_tank [J] and rho
+
+    @classmethod
+    def build(cls, n_bos: int) -> _BlendTemplate:
+        lay = CdrLayout()
+        lay.uint32(n_bos)
+        w_at = lay.float32_slot(n_bos)
+        active_at = lay.uint32_slot()
+        tank_at = lay.float32_slot(2)
+        buf = lay.template()
+        return cls(
+            buf,
+            buf[w_at : w_at + 4 * n_bos].view("<f4"),
+            buf[active_at : active_at + 4].view("<u4"),
+            buf[tank_at : tank_at + 8].view("<f4"),
+        )
+
+
 def string_message(text: str) -> bytes:
     """A ``std_msgs/msg/String`` message."""
     lay = CdrLayout()
@@ -293,7 +336,8 @@ class FoxgloveViews:
         world: The trial's true world (fixture pose, geometry, the robot base).
         dyn: The controller's dynamics: its pinocchio model and the URDF text it loaded.
         believed: The fixture pose the controller believes.
-        thresholds: delta of each BO's learned detector (NaN for none), in BO order.
+        thresholds: delta of each BO's learned detector (NaN for none), in BO order (one per
+            BO: ``/blend`` carries as many weights).
         every_n_steps: Steps between two messages of a topic.
     """
 
@@ -338,6 +382,7 @@ class FoxgloveViews:
         self._wrench = _wrench_template(WORLD_FRAME)
         self._pqm, self._pqm_at = _float32_template(len(PQM_NAMES))
         self._det, self._det_at = _float32_template(3)
+        self._blend = _BlendTemplate.build(len(thresholds))
 
         ros = "ros2msg"
         self._ch_tf = log.add_channel("/tf", "tf2_msgs/msg/TFMessage", ros, Msgdefs.TF_MESSAGE, "cdr")
@@ -354,6 +399,7 @@ class FoxgloveViews:
         self._ch_det = log.add_channel(
             "/detector", "blendctl_msgs/msg/Detector", ros, Msgdefs.DETECTOR, "cdr"
         )
+        self._ch_blend = log.add_channel("/blend", "blendctl_msgs/msg/Blend", ros, Msgdefs.BLEND, "cdr")
         desc = log.add_channel("/robot_description", "std_msgs/msg/String", ros, Msgdefs.STRING, "cdr")
         log.attach(URDF_ATTACHMENT, "application/xml", urdf_xml.encode())
         log.message(desc, 0.0, string_message(urdf_xml))
@@ -383,6 +429,11 @@ class FoxgloveViews:
         active = int(rec.active_bo[0])
         det[self._det_at : self._det_at + 12].view("<f4")[:] = (*rec.detector, self._thresholds[active])
         log.message_ns(self._ch_det, t_ns, det.tobytes())
+        blend = self._blend
+        blend.weights[:] = rec.weights
+        blend.active[0] = active
+        blend.tank[:] = rec.tank
+        log.message_ns(self._ch_blend, t_ns, blend.buf.tobytes())
 
     def _tf_bytes(self, q: F64, t_ns: int) -> bytes:
         """The ``/tf`` message: the joints' placements at ``q``, MuJoCo's fixture and base."""

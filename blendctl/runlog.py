@@ -2,21 +2,43 @@
 
 One trial is one MCAP file holding:
 
-* ``/step``: one message per control step, a Foxglove-native ROS 2 message
+* ``/step``: the control steps, in batches: one message per flush of the writer's buffer (up to
+  :data:`DEFAULT_FLUSH_ROWS` steps, fewer before an event and at the end), a ROS 2 message
   (schema encoding ``ros2msg``, message encoding ``cdr``) of schema
-  ``blendctl_msgs/msg/Step``. Every field is a fixed-size ``float32`` array, so the CDR
-  payload is the 4-byte little-endian encapsulation header ``00 01 00 00`` followed by the
-  values, contiguous, in field order. The field layout is the schema's message definition
-  (one ``float32[n] name`` line per field); the reader takes it from the file.
+  ``blendctl_msgs/msg/Step<n>BoBatch`` (:func:`step_batch_msgdef`)::
+
+      uint64[] stamp_ns
+      blendctl_msgs/Step<n>Bo[] steps
+      ================================================================================
+      MSG: blendctl_msgs/Step<n>Bo
+      float32[32] pqm
+      float32[6] wrench_cmd
+      ...
+
+  ``steps[i]`` is the step at simulated time ``stamp_ns[i]``; the nested row type is the field
+  layout (one ``float32[k] name`` line per field, in row order) and the reader takes it from
+  the file. Every field being a fixed-size ``float32`` array, the CDR payload is the 4-byte
+  little-endian encapsulation header ``00 01 00 00``, ``uint32 n``, 4 bytes of padding (if
+  ``n > 0``), the ``n`` stamps as ``uint64``, ``uint32 n`` again and the ``n`` rows as
+  ``float32``, row-major: the writer's buffer as it is. The message's log time is its first
+  step's (``stamp_ns[0]``), its sequence number the index of that step in the run, so
+  ``/step`` and ``/events`` stay in log-time order. ``mcap-ros2-support`` and Foxglove decode it;
+  Foxglove's Plot panel cannot plot it as a time series, which is what the 50 Hz topics of
+  :mod:`blendctl.foxglove` are for.
+
+  Logs written before batching hold one message per step of schema ``blendctl_msgs/msg/Step``
+  or ``blendctl_msgs/msg/Step<n>Bo`` (the row type above, the payload the CDR header and one
+  row); :func:`read_run` reads both, to the same :class:`RunLog`.
 * ``/events``: JSON messages ``{"t_s": ..., "kind": ..., ...}`` (schema encoding
   ``jsonschema``, message encoding ``json``). The last event of a closed log is the outcome,
   of kind ``success``, ``failure``, ``interrupted`` or ``error``, with a ``reason``.
 * a Metadata record named ``blendctl`` (string to string map) describing the trial.
 
-Log times are nanoseconds of simulated time, ``round(t_s * 1e9)``.
+Log times and stamps are nanoseconds of simulated time, ``round(t_s * 1e9)``.
 
 :class:`RunLogWriter` is cheap enough to call inside the control loop (rows are buffered in a
-preallocated array and handed to MCAP in blocks); :func:`read_run` loads a log back into numpy
+preallocated array and handed to MCAP as one message per block: mcap's pure-Python
+``add_message`` costs tens of microseconds a call); :func:`read_run` loads a log back into numpy
 arrays; :func:`summarize` gives the plain-data overview ``blendctl inspect`` prints.
 """
 
@@ -42,16 +64,25 @@ from blendctl.errors import LogError
 from blendctl.vocabulary import OUTCOMES, Outcome
 
 STEP_TOPIC = "/step"
-"""Topic of the per-step messages."""
+"""Topic of the step messages (batches of steps; one message per step in older logs)."""
 
 EVENTS_TOPIC = "/events"
 """Topic of the JSON event messages."""
 
 STEP_SCHEMA_NAME = "blendctl_msgs/msg/Step"
-"""ROS 2 type name of the step message of logs before the layout got its own name (still read)."""
+"""ROS 2 type name of the step row of logs before the layout got its own name (still read)."""
+
+BATCH_SUFFIX = "Batch"
+"""Appended to the step row's type name, it names the ``/step`` message: a batch of rows."""
 
 _STEP_SCHEMA_RE = re.compile(r"^blendctl_msgs/msg/Step(?:\d+Bo)?$")
-"""ROS 2 type names of step messages: ``Step<n>Bo`` names the layout of a recipe with n BOs."""
+"""ROS 2 type names of step rows: ``Step<n>Bo`` names the layout of a recipe with n BOs."""
+
+_BATCH_SCHEMA_RE = re.compile(r"^blendctl_msgs/msg/Step(?:\d+Bo)?Batch$")
+"""ROS 2 type names of the ``/step`` batch messages: a row type's name and :data:`BATCH_SUFFIX`."""
+
+_MSGDEF_SEPARATOR = "=" * 80
+"""Line between a ``ros2msg`` definition and each of its dependencies (``MSG: <type>``)."""
 
 EVENT_SCHEMA_NAME = "blendctl_msgs/Event"
 """Name of the JSON schema of the event messages."""
@@ -132,8 +163,30 @@ def _time_ns(t_s: float, what: str) -> int:
 
 
 def step_msgdef(fields: Mapping[str, int]) -> str:
-    """ROS 2 message definition of the step message: one ``float32[n] name`` line per field."""
+    """ROS 2 message definition of the step row: one ``float32[n] name`` line per field."""
     return "".join(f"float32[{n}] {name}\n" for name, n in fields.items())
+
+
+def step_batch_msgdef(fields: Mapping[str, int], step_schema_name: str = STEP_SCHEMA_NAME) -> str:
+    """ROS 2 message definition of the ``/step`` batch message, with its row type.
+
+    Args:
+        fields: The row's field name to length, in row order.
+        step_schema_name: The row type's name, ``blendctl_msgs/msg/Step[<n>Bo]``; the batch
+            is ``<that>Batch`` and refers to the row as ``blendctl_msgs/Step[<n>Bo]``.
+    """
+    row_type = _row_type(step_schema_name)
+    return (
+        "# Control steps written together: steps[i] is the step at stamp_ns[i], simulated time [ns].\n"
+        "uint64[] stamp_ns\n"
+        f"{row_type}[] steps\n"
+        f"{_MSGDEF_SEPARATOR}\nMSG: {row_type}\n{step_msgdef(fields)}"
+    )
+
+
+def _row_type(step_schema_name: str) -> str:
+    """``blendctl_msgs/msg/Step5Bo`` as a field type of ``ros2msg``: ``blendctl_msgs/Step5Bo``."""
+    return step_schema_name.replace("/msg/", "/", 1)
 
 
 class RunLogWriter:
@@ -146,9 +199,10 @@ class RunLogWriter:
         fields: Step field name to length (number of float32 values), in row order, e.g.
             ``{"pqm": 32, "wrench_cmd": 6, "q": 7}``. Names must be ROS 2 field names
             (lower case letters, digits, single underscores, starting with a letter).
-        flush_rows: Step rows buffered before they are written to MCAP.
-        step_schema_name: ROS 2 type name of the step message; one name per field layout, so
-            that a viewer never meets two definitions under one name.
+        flush_rows: Step rows buffered before they are written to MCAP, as one message.
+        step_schema_name: ROS 2 type name of the step row, ``blendctl_msgs/msg/Step[<n>Bo]``;
+            one name per field layout, so that a viewer never meets two definitions under one
+            name. The ``/step`` schema is the batch of such rows, ``<step_schema_name>Batch``.
 
     More channels (Foxglove's topics, :mod:`blendctl.foxglove`) are added with
     :meth:`add_channel` and written with :meth:`message`; :meth:`attach` stores a file.
@@ -200,8 +254,6 @@ class RunLogWriter:
         self._cap = int(flush_rows)
         self._rows = np.empty((self._cap, self.width), dtype=np.float32)
         self._times_s = np.empty(self._cap, dtype=np.float64)
-        self._packed = np.empty((self._cap, 4 + 4 * self.width), dtype=np.uint8)
-        self._packed[:, :4] = np.frombuffer(CDR_HEADER, dtype=np.uint8)
         self._n = 0
         self._n_steps = 0
         self._last_t_s = 0.0
@@ -214,7 +266,9 @@ class RunLogWriter:
             self._writer.start(profile="", library="blendctl.runlog")
             self._writer.add_metadata(METADATA_NAME, dict(metadata))
             step_schema = self._writer.register_schema(
-                step_schema_name, "ros2msg", step_msgdef(self.fields).encode()
+                step_schema_name + BATCH_SUFFIX,
+                "ros2msg",
+                step_batch_msgdef(self.fields, step_schema_name).encode(),
             )
             self._step_channel = self._writer.register_channel(STEP_TOPIC, "cdr", step_schema)
             event_schema = self._writer.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _EVENT_JSON_SCHEMA)
@@ -249,9 +303,9 @@ class RunLogWriter:
     def message_ns(self, channel: int, t_ns: int, data: bytes) -> None:
         """:meth:`message` at a log time in nanoseconds (the caller checked it).
 
-        Buffered step rows are not flushed first: in the file such a message may precede steps of
-        earlier log times (MCAP readers order by the chunk's message index; ``read_run`` reads
-        ``/step`` and ``/events`` only, which stay in order).
+        Buffered step rows are not flushed first: in the file such a message may precede the batch
+        of steps of earlier log times (MCAP readers order by the chunk's message index;
+        ``read_run`` reads ``/step`` and ``/events`` only, which stay in order).
         """
         if self._closed:
             raise RuntimeError(f"{self.path}: message() on a closed run log")
@@ -293,22 +347,25 @@ class RunLogWriter:
         raise ValueError(f"step time must be finite and in [0, {MAX_TIME_S:g}) s, got {t_s!r}")
 
     def _flush_steps(self) -> None:
-        """Hand the buffered step rows to MCAP, one CDR message each."""
+        """Hand the buffered step rows to MCAP as one batch message (none if no row is buffered)."""
         n = self._n
         if n == 0:
             return
         times_s = self._times_s[:n]
-        log_ns = np.rint(times_s * 1e9).astype(np.int64).tolist()
-        size = 4 + 4 * self.width
-        packed = self._packed[:n]
-        packed[:, 4:] = self._rows[:n].astype("<f4", copy=False).view(np.uint8)
-        blob = packed.tobytes()
-        add = self._writer.add_message
-        channel = self._step_channel
-        seq0 = self._n_steps
-        for i, t_ns in enumerate(log_ns):
-            start = i * size
-            add(channel, t_ns, blob[start : start + size], t_ns, (seq0 + i) & 0xFFFFFFFF)
+        stamps_ns = np.rint(times_s * 1e9).astype("<u8")
+        count = struct.pack("<I", n)
+        payload = b"".join(
+            (
+                CDR_HEADER,
+                count,
+                b"\x00\x00\x00\x00",  # uint64 stamps align to 8 from the end of the header
+                stamps_ns.tobytes(),
+                count,
+                self._rows[:n].astype("<f4", copy=False).tobytes(),
+            )
+        )
+        t_ns = int(stamps_ns[0])
+        self._writer.add_message(self._step_channel, t_ns, payload, t_ns, self._n_steps & 0xFFFFFFFF)
         self._n_steps += n
         self._last_t_s = max(self._last_t_s, float(times_s.max()))
         self._n = 0
@@ -429,7 +486,7 @@ class RunLog:
 
 
 def parse_step_msgdef(text: str) -> dict[str, int]:
-    """Field layout of a ``blendctl_msgs/msg/Step`` message definition.
+    """Field layout of a step row's message definition (``blendctl_msgs/msg/Step[<n>Bo]``).
 
     Args:
         text: The ``ros2msg`` schema text, one ``float32[n] name`` line per field; blank
@@ -458,20 +515,52 @@ def parse_step_msgdef(text: str) -> dict[str, int]:
     return layout
 
 
+def parse_step_batch_msgdef(text: str) -> dict[str, int]:
+    """Field layout of a ``/step`` batch message definition (:func:`step_batch_msgdef`).
+
+    Args:
+        text: The ``ros2msg`` schema text: ``uint64[] stamp_ns`` and ``<row type>[] steps``
+            (comments and blank lines ignored), then the row type's definition after a
+            separator line and ``MSG: <row type>``.
+
+    Returns:
+        The row's field name to length, in definition order.
+
+    Raises:
+        ValueError: the text is not of that form, or the row type's definition is not one
+            :func:`parse_step_msgdef` reads.
+    """
+    main, *deps = re.split(r"^={3,}[ \t]*$\n?", text, flags=re.MULTILINE)
+    lines = [raw.split("#", 1)[0].split() for raw in main.splitlines()]
+    lines = [words for words in lines if words]
+    if len(lines) != 2 or lines[0] != ["uint64[]", "stamp_ns"] or lines[1][1:] != ["steps"]:
+        raise ValueError("batch msgdef: expected the fields 'uint64[] stamp_ns' and '<row type>[] steps'")
+    row_type = lines[1][0].removesuffix("[]")
+    if row_type == lines[1][0]:
+        raise ValueError(f"batch msgdef: 'steps' must be an unbounded sequence, got {lines[1][0]!r}")
+    for dep in deps:
+        head, _, body = dep.lstrip("\n").partition("\n")
+        if head.strip() == f"MSG: {row_type}":
+            return parse_step_msgdef(body)
+    raise ValueError(f"batch msgdef: no definition of the row type {row_type!r}")
+
+
 def read_run(path: str | Path, *, allow_truncated: bool = False) -> RunLog:
-    """Load a run log written by :class:`RunLogWriter`.
+    """Load a run log written by :class:`RunLogWriter`, batched or one message per step.
 
     Args:
         path: The MCAP file.
         allow_truncated: Return what is readable from a file without a valid end (a crashed
-            or killed run) with ``truncated=True``, instead of raising.
+            or killed run: the steps and events of its complete chunks) with
+            ``truncated=True``, instead of raising.
 
     Returns:
-        The log; files written and closed by :class:`RunLogWriter` read back exactly.
+        The log; files written and closed by :class:`RunLogWriter` read back exactly, and the
+        same steps logged one message per step (logs before batching) read back the same.
 
     Raises:
         LogError: the file is missing or unreadable, not MCAP, truncated or corrupt (unless
-            ``allow_truncated``), has no ``blendctl_msgs/msg/Step`` channel on ``/step``, or
+            ``allow_truncated``), has no ``blendctl_msgs/msg/Step...`` channel on ``/step``, or
             holds a malformed step or event message.
     """
     p = Path(path)
@@ -528,27 +617,27 @@ def _read_stream(p: Path, fh: IO[bytes], allow_truncated: bool) -> RunLog:
     truncated = damage is not None
 
     step_channel = _find_step_channel(p, schemas, channels, damage)
-    layout = _parse_layout(p, schemas[step_channel.schema_id])
+    step_schema = schemas[step_channel.schema_id]
+    batched = _BATCH_SCHEMA_RE.match(step_schema.name) is not None
+    layout = _parse_layout(p, step_schema, batched)
     event_ids = {c.id for c in channels.values() if c.topic == EVENTS_TOPIC and c.message_encoding == "json"}
 
-    step_times: list[int] = []
-    payloads: list[bytes] = []
+    step_messages: list[Message] = []
     events: list[dict[str, Any]] = []
     for msg in messages:
         if msg.channel_id == step_channel.id:
-            step_times.append(msg.log_time)
-            payloads.append(msg.data)
+            step_messages.append(msg)
         elif msg.channel_id in event_ids:
             events.append(_decode_event(p, msg))
 
+    decode = _decode_batches if batched else _decode_steps
+    t_s, fields = decode(p, layout, step_messages)
     if truncated and not allow_truncated:
         where = "after the footer" if footer_seen else "no valid end"
         raise LogError(
-            f"{p}: truncated or corrupt MCAP ({where}; {damage}); {len(payloads)} steps and "
+            f"{p}: truncated or corrupt MCAP ({where}; {damage}); {t_s.shape[0]} steps and "
             f"{len(events)} events are readable, read with allow_truncated=True to recover them"
         )
-
-    t_s, fields = _decode_steps(p, layout, step_times, payloads)
     return RunLog(
         metadata=metadata if metadata is not None else {},
         events=events,
@@ -560,10 +649,16 @@ def _read_stream(p: Path, fh: IO[bytes], allow_truncated: bool) -> RunLog:
     )
 
 
+def _is_step_schema(schema: Schema) -> bool:
+    """Whether ``schema`` is a blendctl step message: a batch of rows, or one row (older logs)."""
+    name = schema.name
+    return schema.encoding == "ros2msg" and bool(_BATCH_SCHEMA_RE.match(name) or _STEP_SCHEMA_RE.match(name))
+
+
 def _find_step_channel(
     p: Path, schemas: dict[int, Schema], channels: dict[int, Channel], damage: str | None
 ) -> Channel:
-    """The ``/step`` channel whose schema is the blendctl Step message.
+    """The ``/step`` channel whose schema is the blendctl step message (batched or per step).
 
     ``damage`` describes where reading the file stopped early, ``None`` if it read to the end.
     """
@@ -573,26 +668,25 @@ def _find_step_channel(
         if c.topic == STEP_TOPIC
         and c.message_encoding == "cdr"
         and c.schema_id in schemas
-        and _STEP_SCHEMA_RE.match(schemas[c.schema_id].name)
-        and schemas[c.schema_id].encoding == "ros2msg"
+        and _is_step_schema(schemas[c.schema_id])
     ]
+    wanted = f"{STEP_SCHEMA_NAME}[<n>Bo][{BATCH_SUFFIX}]"
     if not found:
         if damage is not None:
-            raise LogError(f"{p}: truncated or corrupt MCAP before the {STEP_SCHEMA_NAME} schema ({damage})")
-        raise LogError(
-            f"{p}: not a blendctl run log (no {STEP_TOPIC!r} channel of ROS 2 schema {STEP_SCHEMA_NAME})"
-        )
+            raise LogError(f"{p}: truncated or corrupt MCAP before the {wanted} schema ({damage})")
+        raise LogError(f"{p}: not a blendctl run log (no {STEP_TOPIC!r} channel of ROS 2 schema {wanted})")
     if len(found) > 1:
-        raise LogError(f"{p}: {len(found)} {STEP_TOPIC!r} channels of {STEP_SCHEMA_NAME}, expected one")
+        raise LogError(f"{p}: {len(found)} {STEP_TOPIC!r} channels of {wanted}, expected one")
     return found[0]
 
 
-def _parse_layout(p: Path, schema: Schema) -> dict[str, int]:
-    """Field layout from the Step schema record of file ``p``, as a :class:`LogError` if bad."""
+def _parse_layout(p: Path, schema: Schema, batched: bool) -> dict[str, int]:
+    """Field layout from the step schema record of file ``p``, as a :class:`LogError` if bad."""
     try:
-        return parse_step_msgdef(schema.data.decode("utf-8"))
+        text = schema.data.decode("utf-8")
+        return parse_step_batch_msgdef(text) if batched else parse_step_msgdef(text)
     except (UnicodeDecodeError, ValueError) as e:
-        raise LogError(f"{p}: unsupported {STEP_SCHEMA_NAME} schema: {e}") from None
+        raise LogError(f"{p}: unsupported {schema.name} schema: {e}") from None
 
 
 def _decode_event(p: Path, msg: Message) -> dict[str, Any]:
@@ -606,30 +700,65 @@ def _decode_event(p: Path, msg: Message) -> dict[str, Any]:
     return ev
 
 
-def _decode_steps(
-    p: Path, layout: dict[str, int], step_times: list[int], payloads: list[bytes]
+def _decode_batches(
+    p: Path, layout: dict[str, int], messages: list[Message]
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """Stack the CDR step payloads into per-field (N, n) float32 arrays and (N,) times, s."""
+    """Per-field (N, n) float32 arrays and (N,) times [s] of the ``/step`` batch messages."""
+    width = sum(layout.values())
+    stamps: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
+    for i, msg in enumerate(messages):
+        data = msg.data
+        n = struct.unpack_from("<I", data, 4)[0] if len(data) >= 8 else -1
+        at = 8 + (4 if n > 0 else 0)  # uint64 stamps align to 8 from the end of the CDR header
+        size = at + 8 * n + 4 + 4 * width * n
+        if (
+            data[:4] != CDR_HEADER
+            or n < 0
+            or len(data) != size
+            or data[at + 8 * n : at + 8 * n + 4] != data[4:8]
+        ):
+            raise LogError(
+                f"{p}: step batch {i} (log time {msg.log_time} ns) is malformed: {len(data)} bytes, not "
+                f"the CDR header, n stamps (uint64) and n rows of {width} float32"
+            )
+        stamps.append(np.frombuffer(data, dtype="<u8", count=n, offset=at))
+        rows.append(np.frombuffer(data, dtype="<f4", count=n * width, offset=at + 8 * n + 4))
+    t_ns = np.concatenate(stamps) if stamps else np.empty(0, dtype="<u8")
+    values = np.concatenate(rows).reshape(-1, width) if rows else np.empty((0, width), dtype="<f4")
+    return t_ns.astype(np.int64).astype(np.float64) / 1e9, _split_fields(layout, values)
+
+
+def _decode_steps(
+    p: Path, layout: dict[str, int], messages: list[Message]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Per-field (N, n) float32 arrays and (N,) times [s] of one-row step messages (older logs)."""
     width = sum(layout.values())
     size = 4 + 4 * width
-    n = len(payloads)
-    bad = next((i for i, d in enumerate(payloads) if len(d) != size), None)
+    n = len(messages)
+    bad = next((i for i, m in enumerate(messages) if len(m.data) != size), None)
     if bad is not None:
         raise LogError(
-            f"{p}: step {bad} has {len(payloads[bad])} bytes, the schema needs {size} "
+            f"{p}: step {bad} has {len(messages[bad].data)} bytes, the schema needs {size} "
             f"(CDR header + {width} float32)"
         )
-    packed = np.frombuffer(b"".join(payloads), dtype=np.uint8).reshape(n, size)
+    packed = np.frombuffer(b"".join(m.data for m in messages), dtype=np.uint8).reshape(n, size)
     if n and not np.array_equal(packed[:, :4], np.broadcast_to(np.frombuffer(CDR_HEADER, np.uint8), (n, 4))):
         raise LogError(f"{p}: step payload without the little-endian CDR header 00 01 00 00")
-    values = np.ascontiguousarray(packed[:, 4:]).view("<f4").astype(np.float32, copy=False)
+    values = np.ascontiguousarray(packed[:, 4:]).view("<f4")
+    t_s = np.asarray([m.log_time for m in messages], dtype=np.int64).astype(np.float64) / 1e9
+    return t_s, _split_fields(layout, values)
+
+
+def _split_fields(layout: dict[str, int], values: np.ndarray) -> dict[str, np.ndarray]:
+    """The (N, width) little-endian float32 rows as one (N, n) float32 array per field."""
+    values = values.astype(np.float32, copy=False)
     fields: dict[str, np.ndarray] = {}
     col = 0
     for name, k in layout.items():
         fields[name] = values[:, col : col + k].copy()
         col += k
-    t_s = np.asarray(step_times, dtype=np.int64).astype(np.float64) / 1e9
-    return t_s, fields
+    return fields
 
 
 def summarize(run: RunLog) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from blendctl.foxglove import (
     VIEW_EVERY_N_STEPS,
     WORLD_FRAME,
     Msgdefs,
+    _BlendTemplate,
     _revolute_placements,
     _tf_template,
     tip_frame_chain,
@@ -48,6 +49,7 @@ TOPICS = {
     "/wrench/true": "geometry_msgs/msg/WrenchStamped",
     "/pqm": "blendctl_msgs/msg/Pqm",
     "/detector": "blendctl_msgs/msg/Detector",
+    "/blend": "blendctl_msgs/msg/Blend",
     "/robot_description": "std_msgs/msg/String",
     "/scene": "foxglove.SceneUpdate",
 }
@@ -105,7 +107,7 @@ def test_every_topic_decodes_with_the_standard_decoders_at_50_hz(logged: dict[st
         assert logged["schemas"][topic].name == schema, topic
         assert messages[topic], f"{topic}: no message decoded"
     expected = -(-run.n_steps // VIEW_EVERY_N_STEPS)
-    for topic in ("/tf", "/joint_states", "/wrench/estimated", "/pqm", "/detector"):
+    for topic in ("/tf", "/joint_states", "/wrench/estimated", "/pqm", "/detector", "/blend"):
         times = np.array([t for t, _ in messages[topic]])
         assert len(times) == expected, topic
         np.testing.assert_allclose(np.diff(times), VIEW_EVERY_N_STEPS * 1e6)  # 20 ms in ns
@@ -180,6 +182,22 @@ def test_pqms_and_detector_have_named_fields_equal_to_the_step_record(logged: di
     assert {"y_hat", "moving_average", "threshold"} <= set(dir(det))
 
 
+def test_blend_carries_the_weights_the_bo_and_the_tank_of_the_step_record(logged: dict[str, Any]) -> None:
+    run = logged["run"]
+    n_bos = run.fields["weights"].shape[1]
+    actives = set()
+    for t_ns, blend in logged["messages"]["/blend"]:
+        k = int(np.searchsorted(run.t_s, t_ns / 1e9 - 1e-9))
+        assert len(blend.weights) == n_bos
+        np.testing.assert_array_equal(np.array(blend.weights, dtype=np.float32), run.fields["weights"][k])
+        np.testing.assert_array_equal(
+            np.array([blend.tank_energy_j, blend.valve], dtype=np.float32), run.fields["tank"][k]
+        )
+        assert blend.active_bo == run.fields["active_bo"][k, 0]
+        actives.add(blend.active_bo)
+    assert actives == set(range(n_bos + 1))  # every BO, then the post-roll hold
+
+
 def test_the_robot_description_topic_is_the_attachment(logged: dict[str, Any]) -> None:
     ((_, desc),) = logged["messages"]["/robot_description"]
     assert desc.data == logged["attachments"][URDF_ATTACHMENT].data.decode()
@@ -190,7 +208,8 @@ def test_the_step_schema_names_its_layout(logged: dict[str, Any]) -> None:
         summary = make_reader(fh).get_summary()
     (step,) = [summary.schemas[c.schema_id] for c in summary.channels.values() if c.topic == "/step"]
     n_bos = run_bos = logged["run"].fields["weights"].shape[1]
-    assert step.name == f"blendctl_msgs/msg/Step{n_bos}Bo" and run_bos == 2
+    assert step.name == f"blendctl_msgs/msg/Step{n_bos}BoBatch" and run_bos == 2
+    assert f"MSG: blendctl_msgs/Step{n_bos}Bo\n" in step.data.decode()
 
 
 def test_the_template_encoder_writes_what_the_ros2_serializer_writes() -> None:
@@ -216,6 +235,15 @@ def test_the_template_encoder_writes_what_the_ros2_serializer_writes() -> None:
     assert _tf_template(pairs).encode(t_ns, values.ravel()) == expected
 
 
+def test_the_blend_template_writes_what_the_ros2_serializer_writes() -> None:
+    weights, active, tank = [0.25, 0.75, 0.0], 1, [3.5, 0.5]  # exact in float32
+    encode = serialize_dynamic("blendctl_msgs/msg/Blend", Msgdefs.BLEND)["blendctl_msgs/msg/Blend"]
+    expected = encode({"weights": weights, "active_bo": active, "tank_energy_j": tank[0], "valve": tank[1]})
+    blend = _BlendTemplate.build(len(weights))
+    blend.weights[:], blend.active[0], blend.tank[:] = weights, active, tank
+    assert blend.buf.tobytes() == expected
+
+
 def _resolve(message: Any, path: str) -> Any:
     """A Foxglove message path's field part (``wrench.force.x``, ``tank[1]``) on a decoded message."""
     value = message
@@ -233,6 +261,7 @@ def test_the_shipped_layout_reads_topics_and_fields_the_log_has(logged: dict[str
     paths = [p["value"] for cfg in panels.values() for p in cfg.get("paths", [])]
     assert any("weights" in p for p in paths) and any("tank" in p for p in paths)
     assert any("/detector" in p for p in paths) and any("/wrench/estimated" in p for p in paths)
+    assert not [p for p in paths if p.startswith("/step")]  # batches of steps: no time series to plot
     with open(logged["path"], "rb") as fh:
         reader = make_reader(fh, decoder_factories=[Ros2Decoders(), ProtobufDecoders()])
         first: dict[str, Any] = {"/events": None}  # JSON: Foxglove reads it as is

@@ -8,18 +8,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Message
 from mcap.stream_reader import StreamReader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from blendctl.errors import LogError
 from blendctl.runlog import (
     CDR_HEADER,
+    DEFAULT_FLUSH_ROWS,
     STEP_SCHEMA_NAME,
     RunLog,
     RunLogWriter,
     json_safe,
+    parse_step_batch_msgdef,
     parse_step_msgdef,
     read_run,
+    step_batch_msgdef,
+    step_msgdef,
     summarize,
 )
 
@@ -43,6 +48,50 @@ def _write(path: Path, rows: np.ndarray, fields: dict[str, int] = FIELDS) -> Non
         for k, row in enumerate(rows):
             log.step((k + 1) * DT_S, row)
         log.close("success", "all BOs done")
+
+
+def _write_per_step(
+    path: Path,
+    rows: np.ndarray,
+    fields: dict[str, int] = FIELDS,
+    schema_name: str = "blendctl_msgs/msg/Step3Bo",
+    events: dict[int, str] | None = None,
+) -> None:
+    """Log ``rows`` as logs before batching did: one CDR message per step, with mcap's Writer.
+
+    ``events`` maps a step index to the kind of an event logged at its time, after it; the
+    outcome ``success`` follows the last step.
+    """
+    events = events or {}
+    with path.open("wb") as f:
+        w = Writer(f, chunk_size=1024 * 1024, compression=CompressionType.ZSTD)
+        w.start(profile="", library="blendctl.runlog")
+        w.add_metadata("blendctl", dict(META))
+        sid = w.register_schema(schema_name, "ros2msg", step_msgdef(fields).encode())
+        step = w.register_channel("/step", "cdr", sid)
+        eid = w.register_schema("blendctl_msgs/Event", "jsonschema", b"{}")
+        event = w.register_channel("/events", "json", eid)
+        t_ns = 0
+        for k, row in enumerate(rows):
+            t_s = (k + 1) * DT_S
+            t_ns = round(t_s * 1e9)
+            w.add_message(step, t_ns, CDR_HEADER + row.astype("<f4").tobytes(), t_ns, k)
+            if k in events:
+                w.add_message(event, t_ns, json.dumps({"t_s": t_s, "kind": events[k]}).encode(), t_ns)
+        outcome = {"t_s": len(rows) * DT_S, "kind": "success", "reason": "done"}
+        w.add_message(event, t_ns, json.dumps(outcome).encode(), t_ns)
+        w.finish()
+
+
+def _step_messages(path: Path) -> list[Message]:
+    """The ``/step`` messages of a log, in file order."""
+    with path.open("rb") as f:
+        return [msg for _, _, msg in make_reader(f).iter_messages(topics=["/step"], log_time_order=False)]
+
+
+def _batch_rows(data: bytes) -> int:
+    """Rows in a ``/step`` batch payload: the uint32 after the CDR header."""
+    return int.from_bytes(data[4:8], "little")
 
 
 def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
@@ -71,7 +120,7 @@ def test_round_trip_steps_exact(tmp_path: Path) -> None:
 
 def test_file_is_foxglove_ros2_cdr(tmp_path: Path) -> None:
     ros2 = pytest.importorskip("mcap_ros2.decoder")  # mcap-ros2-support: dev-only dependency
-    rows = _rows(30)
+    rows = _rows(230)  # a full batch and a short one
     path = tmp_path / "run.mcap"
     _write(path, rows)
     with path.open("rb") as f:
@@ -79,18 +128,47 @@ def test_file_is_foxglove_ros2_cdr(tmp_path: Path) -> None:
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None  # footer + summary written
         schemas = {s.name: s for s in summary.schemas.values()}
-        step = schemas[STEP_SCHEMA_NAME]
+        step = schemas[STEP_SCHEMA_NAME + "Batch"]
         assert step.encoding == "ros2msg"
-        assert step.data.decode() == "float32[4] pqm\nfloat32[6] wrench_cmd\nfloat32[3] q\n"
+        assert step.data.decode().endswith(
+            "uint64[] stamp_ns\nblendctl_msgs/Step[] steps\n" + "=" * 80 + "\nMSG: blendctl_msgs/Step\n"
+            "float32[4] pqm\nfloat32[6] wrench_cmd\nfloat32[3] q\n"
+        )
         channels = {c.topic: c for c in summary.channels.values()}
         assert channels["/step"].message_encoding == "cdr"
         assert channels["/events"].message_encoding == "json"
         assert summary.schemas[channels["/events"].schema_id].encoding == "jsonschema"
         decoded = list(reader.iter_decoded_messages(topics=["/step"]))
-    assert len(decoded) == 30
-    _, _, msg, first = decoded[1]
-    assert msg.data[:4] == CDR_HEADER and len(msg.data) == 4 + 4 * WIDTH
-    np.testing.assert_array_equal(np.array(first.wrench_cmd, dtype=np.float32), rows[1, 4:10])
+    assert len(decoded) == 2
+    start = 0
+    for _, _, msg, batch in decoded:  # the standard decoder gets the numbers the rows had
+        n = len(batch.steps)
+        assert len(batch.stamp_ns) == n and msg.data[:4] == CDR_HEADER
+        assert msg.log_time == batch.stamp_ns[0] and msg.sequence == start  # the first step's
+        assert list(batch.stamp_ns) == [round((k + 1) * DT_S * 1e9) for k in range(start, start + n)]
+        for name, cols in (("pqm", slice(0, 4)), ("wrench_cmd", slice(4, 10)), ("q", slice(10, 13))):
+            got = np.array([getattr(s, name) for s in batch.steps], dtype=np.float32)
+            assert _same_bits(got, rows[start : start + n, cols]), name
+        start += n
+    assert start == 230
+
+
+def test_a_flush_writes_one_batch_message(tmp_path: Path) -> None:
+    rows = _rows(2 * DEFAULT_FLUSH_ROWS + 57)
+    path = tmp_path / "run.mcap"
+    with RunLogWriter(path, META, FIELDS) as log:
+        for k, row in enumerate(rows):
+            log.step((k + 1) * DT_S, row)
+            if k == 9:  # an event flushes the 10 rows before it
+                log.event((k + 1) * DT_S, "bo_start")
+        log.close("success", "done")
+    msgs = _step_messages(path)
+    sizes = [_batch_rows(m.data) for m in msgs]
+    assert sizes == [10, DEFAULT_FLUSH_ROWS, DEFAULT_FLUSH_ROWS, len(rows) - 10 - 2 * DEFAULT_FLUSH_ROWS]
+    assert [m.sequence for m in msgs] == [0, 10, 10 + DEFAULT_FLUSH_ROWS, 10 + 2 * DEFAULT_FLUSH_ROWS]
+    assert [m.log_time for m in msgs] == [round((s + 1) * DT_S * 1e9) for s in (0, 10, 210, 410)]
+    run = read_run(path)
+    assert run.n_steps == len(rows) and _same_bits(np.stack([run.row(k) for k in range(len(rows))]), rows)
 
 
 def test_events_order_content_and_interleaving(tmp_path: Path) -> None:
@@ -107,9 +185,12 @@ def test_events_order_content_and_interleaving(tmp_path: Path) -> None:
     assert [e["kind"] for e in run.events] == ["bo_start"] * 3 + ["success"]
     assert run.events[0] == {"t_s": pytest.approx(0.011), "kind": "bo_start", "bo": 10, "name": "bo10"}
     assert run.outcome == {"t_s": 0.6, "kind": "success", "reason": "done", "n_bos": 3}
-    with path.open("rb") as f:  # steps and events are in log-time order in the file
-        times = [r.log_time for r in StreamReader(f).records if hasattr(r, "log_time") and hasattr(r, "data")]
-    assert len(times) == 604 and times == sorted(times)
+    with path.open("rb") as f:  # step batches and events are in log-time order in the file
+        times = [r.log_time for r in StreamReader(f).records if isinstance(r, Message)]
+    batches = [m.log_time for m in _step_messages(path)]
+    assert len(times) == len(batches) + 4 and times == sorted(times)
+    # flushed by the events after steps 10, 250, 251, by a full buffer and by the close
+    assert batches == [round(t * 1e6) for t in (1, 12, 212, 252, 253, 453)]
 
 
 def test_nan_and_numpy_in_event_payload(tmp_path: Path) -> None:
@@ -200,11 +281,12 @@ def test_writer_rejects_bad_input(tmp_path: Path) -> None:
     assert read_run(tmp_path / "e.mcap").n_steps == 0
 
 
-def test_truncated_file(tmp_path: Path) -> None:
+@pytest.mark.parametrize("batched", [True, False], ids=["batched", "per-step"])
+def test_truncated_file(tmp_path: Path, batched: bool) -> None:
     rows = _rows(6000, width=100)  # ~2.6 MB: the first half holds at least one whole chunk
     fields = {"pqm": 32, "wrench_cmd": 6, "rest": 62}
     path = tmp_path / "full.mcap"
-    _write(path, rows, fields)
+    (_write if batched else _write_per_step)(path, rows, fields)
     data = path.read_bytes()
     half = tmp_path / "half.mcap"
     half.write_bytes(data[: len(data) // 2])
@@ -215,6 +297,9 @@ def test_truncated_file(tmp_path: Path) -> None:
     assert part.truncated and 0 < part.n_steps < 6000
     assert part.metadata == META and part.outcome is None
     assert _same_bits(part.fields["pqm"], rows[: part.n_steps, :32])
+    assert part.t_s.tolist() == [round((k + 1) * DT_S * 1e9) / 1e9 for k in range(part.n_steps)]
+    if batched:  # only whole batches: a crash loses at most the unflushed rows and the open chunk
+        assert part.n_steps % DEFAULT_FLUSH_ROWS == 0
     tiny = tmp_path / "tiny.mcap"
     tiny.write_bytes(data[:100])
     for allow in (False, True):
@@ -277,6 +362,70 @@ def test_layout_comes_from_schema(tmp_path: Path) -> None:
     assert run.t_s.tolist() == [0.002]
     with pytest.raises(ValueError):
         parse_step_msgdef("float64[3] x\n")
+
+
+@pytest.mark.parametrize("schema_name", [STEP_SCHEMA_NAME, "blendctl_msgs/msg/Step3Bo"])
+def test_per_step_logs_read_as_the_batched_ones(tmp_path: Path, schema_name: str) -> None:
+    rows = _rows(457)
+    events = {10: "bo_start", 250: "bo_end"}
+    old, new = tmp_path / "old.mcap", tmp_path / "new.mcap"
+    _write_per_step(old, rows, schema_name=schema_name, events=events)
+    with RunLogWriter(new, META, FIELDS, step_schema_name=schema_name) as log:
+        for k, row in enumerate(rows):
+            log.step((k + 1) * DT_S, row)
+            if k in events:
+                log.event((k + 1) * DT_S, events[k])
+        log.close("success", "done")
+    assert len(_step_messages(old)) == 457 and len(_step_messages(new)) == 5
+    a, b = read_run(old), read_run(new)
+    assert a.field_names == b.field_names == tuple(FIELDS)
+    assert np.array_equal(a.t_s, b.t_s) and a.t_s.dtype == b.t_s.dtype == np.float64
+    assert all(_same_bits(a.fields[name], b.fields[name]) for name in FIELDS)
+    assert a.events == b.events and a.metadata == b.metadata == META
+    assert not a.truncated and not b.truncated
+
+
+def test_batch_msgdef_round_trip_and_bad_forms() -> None:
+    text = step_batch_msgdef(FIELDS, "blendctl_msgs/msg/Step4Bo")
+    assert "blendctl_msgs/Step4Bo[] steps\n" in text and "MSG: blendctl_msgs/Step4Bo\n" in text
+    assert parse_step_batch_msgdef(text) == FIELDS
+    sep = "=" * 80
+    for bad in (
+        step_msgdef(FIELDS),  # a row, not a batch
+        f"uint64[] stamp_ns\nblendctl_msgs/Step[] steps\n{sep}\nMSG: blendctl_msgs/Other\nfloat32[1] a\n",
+        f"uint64[] stamp_ns\nblendctl_msgs/Step[3] steps\n{sep}\nMSG: blendctl_msgs/Step\nfloat32[1] a\n",
+        f"float64[] t_s\nblendctl_msgs/Step[] steps\n{sep}\nMSG: blendctl_msgs/Step\nfloat32[1] a\n",
+        f"uint64[] stamp_ns\nblendctl_msgs/Step[] steps\n{sep}\nMSG: blendctl_msgs/Step\nfloat64[1] a\n",
+    ):
+        with pytest.raises(ValueError):
+            parse_step_batch_msgdef(bad)
+
+
+@pytest.mark.parametrize(
+    "payload",
+    [
+        CDR_HEADER,  # no count
+        CDR_HEADER + (2).to_bytes(4, "little") + bytes(4 + 16 + 4 + 4 * WIDTH * 2 - 1),  # a byte short
+        CDR_HEADER + (1).to_bytes(4, "little") + bytes(4 + 8) + (2).to_bytes(4, "little") + bytes(4 * WIDTH),
+        b"\x00\x00\x00\x00"
+        + (1).to_bytes(4, "little")
+        + bytes(12)
+        + (1).to_bytes(4, "little")
+        + bytes(4 * WIDTH),
+    ],
+    ids=["no-count", "short", "counts-differ", "big-endian-header"],
+)
+def test_malformed_batch(tmp_path: Path, payload: bytes) -> None:
+    path = tmp_path / "bad.mcap"
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(STEP_SCHEMA_NAME + "Batch", "ros2msg", step_batch_msgdef(FIELDS).encode())
+        cid = w.register_channel("/step", "cdr", sid)
+        w.add_message(cid, 1, payload, 1)
+        w.finish()
+    with pytest.raises(LogError, match="malformed"):
+        read_run(path)
 
 
 def test_summarize(tmp_path: Path) -> None:
