@@ -23,6 +23,8 @@ from blendctl.control import kernels
 from blendctl.sim.robot import TIP_FRAME
 from blendctl.state import F64, RobotState
 
+_NO_BIAS = np.zeros(6)  # never written: the kernel only reads it
+
 
 class PandaDynamics:
     """Rigid-body dynamics of the Panda with its tool, from the URDF text MuJoCo also compiles."""
@@ -66,24 +68,46 @@ class PandaDynamics:
         dq: F64,
         tau_measured: F64,
         terms: tuple[F64, F64, F64, F64, F64, F64, F64],
-        tau_ext: F64,
+        observer: MomentumObserver,
         wrench_noise: F64,
+        wrench_bias: F64 = _NO_BIAS,
     ) -> RobotState:
         """Assemble the :class:`RobotState` of (1) from :meth:`compute`'s terms.
 
+        One compiled call (:func:`~blendctl.control.kernels.sensed_task_space`) advances the
+        observer with ``tau_measured`` and maps its tau_ext to the tool tip.
+
         Args:
-            tau_ext: Observer estimate of the external joint torque (7,) [Nm].
+            observer: The momentum observer of this run; advanced by one step.
             wrench_noise: Sensor noise added to f_ext = Jbar^T tau_ext (6,) [N, Nm].
+            wrench_bias: Tare bias subtracted from f_ext (6,) [N, Nm] (:class:`ForceTare`).
         """
         mass, minv, cor, grav, jac, jdot, placement = terms
-        lambda_c, jbar, twist, wrench_ext = kernels.task_space_terms(jac, minv, dq, tau_ext, wrench_noise)
+        position, rotation, lambda_c, jbar, twist, wrench_ext = kernels.sensed_task_space(
+            placement,
+            mass,
+            minv,
+            cor,
+            grav,
+            jac,
+            dq,
+            tau_measured,
+            wrench_noise,
+            wrench_bias,
+            observer.p0,
+            observer.integral,
+            observer.previous_terms,
+            observer.gain,
+            observer.dt,
+            observer.advance(),
+        )
         return RobotState(
             t_s=t_s,
             q=q,
             dq=dq,
             tau_measured=tau_measured,
-            position=placement[:3, 3].copy(),
-            rotation=placement[:3, :3].copy(),
+            position=position,
+            rotation=rotation,
             twist=twist,
             jacobian=jac,
             mass_matrix=mass,
@@ -105,40 +129,22 @@ class MomentumObserver:
         dt_s: Control period [s].
     """
 
-    def __init__(self, gain_1_s: float, dt_s: float) -> None:
+    def __init__(self, gain_1_s: float, dt_s: float, n_joints: int = 7) -> None:
         self.gain = gain_1_s
         self.dt = dt_s
-        self._p0: F64 | None = None
-        self._integral = np.zeros(7)
-        self._previous_terms = np.zeros(7)
+        self.p0 = np.zeros(n_joints)
+        """Momentum p = M q_dot at the first step [kg m^2/s] (set by that step)."""
+        self.integral = np.zeros(n_joints)
+        """The sum of (tau + C^T q_dot - g + r) dt so far [Nm s]."""
+        self.previous_terms = np.zeros(n_joints)
+        """tau-free part of the last step's integrand, C^T q_dot - g + r [Nm]."""
+        self._started = False
 
-    def update(self, mass: F64, cor: F64, grav: F64, dq: F64, tau_last_step: F64) -> F64:
-        """Advance one step.
-
-        Args:
-            mass, cor, grav: M, C and g at the current configuration.
-            dq: Current joint velocities [rad/s].
-            tau_last_step: Measured joint torque that acted over the step just simulated [Nm].
-
-        Returns:
-            The estimated external joint torque r (7,) [Nm].
-        """
-        first = self._p0 is None
-        if self._p0 is None:
-            self._p0 = np.zeros(dq.shape[0])
-        return kernels.momentum_observer_step(
-            mass,
-            cor,
-            grav,
-            dq,
-            tau_last_step,
-            self._p0,
-            self._integral,
-            self._previous_terms,
-            self.gain,
-            self.dt,
-            first,
-        )
+    def advance(self) -> bool:
+        """Note that a step is about to run; whether it is the first (which sets p_0)."""
+        first = not self._started
+        self._started = True
+        return first
 
 
 class ForceTare:

@@ -24,12 +24,14 @@ in every case the MCAP log is closed with a last event saying how it ended.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import signal
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -156,6 +158,18 @@ class _InterruptLatch:
             signal.signal(signal.SIGINT, self._previous)  # type: ignore[arg-type]
 
 
+@contextmanager
+def _heap_frozen() -> Iterator[None]:
+    """The objects that exist before the loop (modules, models, the scene) sit out the loop's
+    garbage collections (:func:`gc.freeze`): a collection then scans what the loop allocated
+    only, instead of every object of torch, MuJoCo and pinocchio (milliseconds each)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
 def _ref_pose(ref: Reference) -> F64:
     """x_d as 6 numbers for the log: position and the rotation vector of R_d R_down^T."""
     return np.concatenate((ref.position, orientation_error(ref.rotation, ROT_TOOL_DOWN)))
@@ -253,8 +267,9 @@ class Proprioception:
         dq = data.qvel[:7] + noise_dq
         tau_measured = tau_applied + noise_tau
         terms = self.dyn.compute(q, dq)  # pinocchio terms of (1), nominal tool
-        tau_ext = self.observer.update(terms[0], terms[2], terms[3], dq, tau_measured)
-        state = self.dyn.snapshot(t_s, q, dq, tau_measured, terms, tau_ext, wrench_noise - self.tare.bias)
+        state = self.dyn.snapshot(
+            t_s, q, dq, tau_measured, terms, self.observer, wrench_noise, self.tare.bias
+        )
         self.tare.update(t_s, state.wrench_ext)
         return state
 
@@ -406,7 +421,7 @@ class _Trial:
         tau = joint_torques(
             state, wrench_applied, self.q_posture, sim.nullspace_stiffness_nm_rad, TORQUE_LIMITS
         )
-        if not math.isfinite(float(tau.sum())):
+        if not math.isfinite(np.add.reduce(tau)):
             raise RunEnded(False, "controller_fault", "NaN in the commanded torques")
         return tau
 
@@ -509,6 +524,7 @@ def run_trial(
     with (
         _InterruptLatch() as interrupt,
         RunLogWriter(log_path, metadata, fields, step_schema_name=schema) as log,
+        _heap_frozen(),
     ):
         views = (
             FoxgloveViews(log, trial.world, trial.sensors.dyn, trial.believed, trial.thresholds())
@@ -530,14 +546,15 @@ def run_trial(
                 referee.check(t)
                 # --- PQMs (7)-(9): the detector's input history -------------------------------
                 pqm = pqm_vector(state, trial.goal_position, trial.tool_mass_kg)
-                if not math.isfinite(float(pqm.sum())):  # pose, twist, f_ext and tau_j derive from q, q_dot
+                if not math.isfinite(np.add.reduce(pqm)):  # pose, twist, f_ext and tau_j derive from q, q_dot
                     raise RunEnded(False, "controller_fault", "NaN in the robot state")
                 policy.observe(pqm)
                 # --- sequencer: switching (10)-(13), blending (14)-(20), UFIC (3)-(5) --------
                 if seq.post_roll_over(t):
                     raise referee.verdict()
                 cmd = seq.step(t, state, pqm, tank.energy_j)
-                _log_events(log, referee, t, cmd.events)
+                if cmd.events:
+                    _log_events(log, referee, t, cmd.events)
                 # --- torques (6) of the valve-gated wrench (27); the tank (25)-(26) -----------
                 rho = tank.valve
                 wrench_applied = tank.gate(cmd.wrench)
@@ -554,7 +571,8 @@ def run_trial(
                     _log_events(log, referee, t, trial.disturber.step(t, seq.active))
                 trial.step_physics(tau)
                 tau_applied = tau
-                _log_events(log, referee, t, seq.end_step(t, tank.energy_j))
+                if ended := seq.end_step(t, tank.energy_j):
+                    _log_events(log, referee, t, ended)
                 if progress is not None and k % 100 == 0:
                     progress(t, seq.phase)
             raise RunEnded(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
@@ -576,6 +594,8 @@ def _record(
     rho: float,
 ) -> StepRecord:
     """This step's log record; ``rho`` is the valve that gated the step's wrench (27)."""
+    # the five scalars as one array, so the row is a concatenation of arrays only (numpy's fast path)
+    scalars = np.array((cmd.active_bo, *policy.detector_output(), tank.energy_j, rho))
     return StepRecord(
         pqm=pqm,
         wrench_cmd=cmd.wrench,
@@ -583,9 +603,9 @@ def _record(
         wrench_ext_est=state.wrench_ext,
         wrench_true=wrench_true,
         weights=cmd.weights,
-        active_bo=(cmd.active_bo,),
-        detector=policy.detector_output(),
-        tank=(tank.energy_j, rho),
+        active_bo=scalars[0:1],
+        detector=scalars[1:3],
+        tank=scalars[3:5],
         q=state.q,
         dq=state.dq,
         tau=tau,

@@ -7,7 +7,7 @@ it comes from the simulator's contact solver.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,8 +15,7 @@ from numpy.typing import NDArray
 F64 = NDArray[np.float64]
 
 
-@dataclass(frozen=True, slots=True)
-class RobotState:
+class RobotState(NamedTuple):
     """Proprioceptive state of the Panda and its tool-tip dynamics at one instant.
 
     All Cartesian quantities refer to the tool-tip frame, expressed in the base frame

@@ -31,11 +31,11 @@ class StepRecord(NamedTuple):
     """The simulator's contact wrench on the tool, on the robot (6,) [N, Nm] (truth, logged only)."""
     weights: Annotated[F64, PER_BO]
     """w_BO of (16)-(19) (n_bos,)."""
-    active_bo: Annotated[tuple[float], 1]
+    active_bo: Annotated[F64, 1]
     """Index of the current BO; n_bos during the post-roll hold."""
-    detector: Annotated[tuple[float, float], 2]
+    detector: Annotated[F64, 2]
     """Detector output y_hat and its moving average (NaN without a detector)."""
-    tank: Annotated[tuple[float, float], 2]
+    tank: Annotated[F64, 2]
     """E_tank [J] and the valve rho that gated this step's wrench."""
     q: Annotated[F64, 7]
     """Measured joint positions (7,) [rad]."""

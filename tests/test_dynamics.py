@@ -49,7 +49,7 @@ def test_cartesian_terms_are_consistent(world_and_dyn) -> None:
     q = READY_Q + 0.1
     dq = np.linspace(-0.3, 0.3, 7)
     terms = dyn.compute(q, dq)
-    state = dyn.snapshot(0.0, q, dq, np.zeros(7), terms, np.zeros(7), np.zeros(6))
+    state = dyn.snapshot(0.0, q, dq, np.zeros(7), terms, MomentumObserver(200.0, 0.001), np.zeros(6))
     mass, minv, _cor, grav, jac, jdot, _ = terms
     assert np.allclose(minv @ mass, np.eye(7), atol=1e-9)
     assert np.allclose(state.lambda_c, np.linalg.inv(jac @ np.linalg.inv(mass) @ jac.T), atol=1e-9)
@@ -91,9 +91,8 @@ def _press(world, dyn, force_n: float, noise_n: float, seconds: float, force_gai
         t = k * dt
         q, dq = data.qpos[:7].copy(), data.qvel[:7].copy()
         terms = dyn.compute(q, dq)
-        tau_ext = observer.update(terms[0], terms[2], terms[3], dq, tau_applied)
         noise = np.concatenate((rng.normal(0, noise_n, 3), np.zeros(3)))
-        state = dyn.snapshot(t, q, dq, tau_applied, terms, tau_ext, noise)
+        state = dyn.snapshot(t, q, dq, tau_applied, terms, observer, noise)
         if start is None:
             start = (state.position.copy(), state.rotation.copy())
         wrench_d = np.array([0.0, 0.0, -force_n * smoothstep(t, 0.5), 0.0, 0.0, 0.0])

@@ -222,6 +222,43 @@ def momentum_observer_step(
     return residual
 
 
+@njit(
+    Tuple((V, M, M, M, V, V))(M, M, M, M, V, M, V, V, V, V, V, V, V, f8, f8, b1),
+    cache=True,
+)
+def sensed_task_space(
+    placement: F64,
+    mass: F64,
+    minv: F64,
+    cor: F64,
+    grav: F64,
+    jacobian: F64,
+    dq: F64,
+    tau_measured: F64,
+    wrench_noise: F64,
+    wrench_bias: F64,
+    p0: F64,
+    integral: F64,
+    previous_terms: F64,
+    gain: float,
+    dt_s: float,
+    first: bool,
+) -> tuple[F64, F64, F64, F64, F64, F64]:  # pragma: no cover - compiled
+    """One step of the observer and the task-space terms of (1) in one call.
+
+    :func:`momentum_observer_step` (its state updated in place) gives tau_ext; then
+    :func:`task_space_terms` with the f_ext noise minus the tare bias.
+
+    Returns:
+        (tip position (3,), tip orientation (3, 3), M_C (6, 6), Jbar (n, 6), twist (6,), f_ext (6,)).
+    """
+    tau_ext = momentum_observer_step(
+        mass, cor, grav, dq, tau_measured, p0, integral, previous_terms, gain, dt_s, first
+    )
+    lambda_c, jbar, twist, wrench = task_space_terms(jacobian, minv, dq, tau_ext, wrench_noise - wrench_bias)
+    return placement[:3, 3].copy(), placement[:3, :3].copy(), lambda_c, jbar, twist, wrench
+
+
 @njit(V(V, M, V, V, V, V, f8, f8), cache=True)
 def pqm_vector(
     position: F64,

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from blendctl.state import F64
 
 
-@dataclass(frozen=True, slots=True)
-class TankState:
+class TankState(NamedTuple):
     """Tank level and valve after a step."""
 
     energy_j: float

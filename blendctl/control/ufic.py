@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,8 +27,7 @@ from blendctl.control import kernels
 from blendctl.state import F64, RobotState
 
 
-@dataclass(frozen=True, slots=True)
-class Reference:
+class Reference(NamedTuple):
     """Desired motion and force of one BO at one instant (base frame, tool tip)."""
 
     position: F64
@@ -75,8 +75,7 @@ class UficGains:
         object.__setattr__(self, "integral_bound", bound)
 
 
-@dataclass(frozen=True, slots=True)
-class UficOutput:
+class UficOutput(NamedTuple):
     """f_ctrl of (3) and its parts, plus the updated force-error integral."""
 
     wrench: F64

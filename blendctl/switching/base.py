@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -15,8 +15,7 @@ from blendctl.state import F64, RobotState
 from blendctl.vocabulary import Method
 
 
-@dataclass(frozen=True, slots=True)
-class SwitchInput:
+class SwitchInput(NamedTuple):
     """Everything a policy may look at for the current BO at one step: what a real robot has.
 
     No ground truth here: the oracle receives the world's truth through its own port.
