@@ -66,6 +66,8 @@ class Referee:
                 "controller_fault",
                 f"contact force {force:.0f} N above the {self._max_force:.0f} N limit",
             )
+        if not self._pending:
+            return
         for idx, t_switch in list(self._pending):
             if true_end(self._bos[idx], self._truth.flags) is not False:
                 self._pending.remove((idx, t_switch))
@@ -82,9 +84,10 @@ class Referee:
         Watched: the ``active`` BOs and those ended by the switch before their true end (still
         pending), so the log holds every true end a detector's fire time can be measured against.
         """
-        seen = []
-        for index in (*active, *(p[0] for p in self._pending)):
-            if index not in self.true_end_s and true_end(self._bos[index], self._truth.flags):
+        watched = (*active, *(p[0] for p in self._pending)) if self._pending else active
+        flags, seen = self._truth.flags, []
+        for index in watched:
+            if index not in self.true_end_s and true_end(self._bos[index], flags):
                 self.true_end_s[index] = t_s
                 seen.append(index)
         return seen

@@ -125,13 +125,15 @@ def _push(
     model, data = _peg_scene(hole, peg_diameter_m, start_xy_m=start_xy_m)
     lowest = _apply(model, data, (0.0, 0.0, -force_n), 1000)
     lateral, height = hole.tip_in_hole_frame(data)
+    flags = hole.flags(model, data, 0.0)
+    assert {type(v) for v in flags.values()} == {bool}, flags  # the truth passes them on as is
     return {
         "lateral": lateral,
         "height": height,
         "lowest": lowest,
         "penetration": _max_penetration_m(data),
         "speed_z": float(data.qvel[2]),
-        "flags": hole.flags(model, data, 0.0),
+        "flags": flags,
     }
 
 

@@ -77,7 +77,9 @@ class BitScene:
         self.data.xfrc_applied[self._tool, :3] = (0.0, 0.0, BIT_MASS_KG * 9.81 - press_n)
         self.fixture.before_step(self.model, self.data)
         mujoco.mj_step(self.model, self.data)
-        return self.fixture.flags(self.model, self.data, 0.0)
+        flags = self.fixture.flags(self.model, self.data, 0.0)
+        assert {type(v) for v in flags.values()} == {bool}, flags  # the truth passes them on as is
+        return flags
 
     def settle(self, press_n: float = 5.0, steps: int = 300) -> None:
         """Let the bit slide into the recess under a light push (well below the trigger)."""

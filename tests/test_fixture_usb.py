@@ -68,7 +68,9 @@ class PlugScene:
         _, normal_n = contact_wrench(
             self.data, self.tool_mask, ~self.tool_mask, self.fixture_mask, np.zeros(3)
         )
-        return self.socket.flags(self.model, self.data, normal_n)
+        flags = self.socket.flags(self.model, self.data, normal_n)
+        assert {type(v) for v in flags.values()} == {bool}, flags  # the truth passes them on as is
+        return flags
 
 
 def plug_scene(
@@ -305,6 +307,21 @@ def test_the_socket_flags_a_full_plug_and_unplug_and_not_a_half_one() -> None:
     assert half.heights_m.min() < -0.0055  # the servo lags its target by the tabs' drag
     assert not any(f["plugged"] or f["unplugged"] for f in half.flags)
     assert not scene.socket.process_complete(half.flags[-1])
+
+
+def test_the_fixture_frame_is_numpys_product() -> None:
+    # The compiled transform replaced ``rot.T @ (p - origin)``. It agrees to the last bits; on this
+    # machine (FMA, OpenBLAS) bit for bit, which keeps the golden runs, recorded with numpy's
+    # product, identical (tests/test_golden_runs.py checks the runs themselves).
+    pose = FixturePose((0.40, 0.0, 0.05), SOCKET_YAW_RAD + math.radians(1.0), (0.0012, -0.0016))
+    socket = plug_scene(0.002, pose=pose).socket
+    rot, origin = pose.rotation(), socket.true_position_m()
+    rng = np.random.default_rng(0)
+    for scale_m in (1e-5, 1e-3, 1e-1):
+        for point in origin + rng.normal(0.0, scale_m, (2000, 3)):
+            frame = socket.to_fixture_frame(point)
+            assert all(isinstance(v, float) for v in frame)
+            np.testing.assert_allclose(frame, rot.T @ (point - origin), rtol=0.0, atol=4e-16 * scale_m)
 
 
 def test_a_turned_and_tilted_socket_reports_the_tip_in_its_own_frame() -> None:

@@ -2,8 +2,10 @@
 
 With elliptic friction cones the force of contact i is ``efc_force[efc_address_i : + dim_i]``
 in its contact frame (normal first), exactly what ``mj_contactForce`` returns; MuJoCo's
-convention is that this force acts on geom2 (and its opposite on geom1). The sum runs in a
-compiled loop because it is evaluated every control step over tens of contacts.
+convention is that this force acts on ``geom[1]`` (and its opposite on ``geom[0]``). The sum
+runs in a compiled loop because it is evaluated every control step over tens of contacts; each
+contact field handed to it is a fresh strided view into MuJoCo's contact structs (about 0.5 us
+each), so it reads as few of them as it can.
 """
 
 from __future__ import annotations
@@ -16,7 +18,9 @@ from blendctl.state import F64
 
 _V = types.float64[::1]
 _B = types.boolean[::1]
-_IA = types.int32[:]  # strided views into MuJoCo's contact structs
+# strided views into MuJoCo's contact structs
+_IA = types.int32[:]
+_IM = types.int32[:, :]
 _MA = types.float64[:, :]
 
 
@@ -32,6 +36,10 @@ def contact_wrench(
 ) -> tuple[F64, float]:
     """Wrench on the geoms of mask ``on`` from contacts with geoms of mask ``by``, about ``point``.
 
+    Args:
+        point: (3,) C-contiguous float64 [m], e.g. a row of ``data.xpos`` (the compiled sum takes
+            no other layout).
+
     Returns:
         ((6,) force [N] and moment about ``point`` [Nm] in the world frame, sum of the normal
         forces of those contacts whose other geom is in ``normal_by`` [N]).
@@ -40,24 +48,13 @@ def contact_wrench(
         return np.zeros(6), 0.0
     con = data.contact
     return _sum_contacts(
-        con.geom1,
-        con.geom2,
-        con.efc_address,
-        con.dim,
-        con.frame,
-        con.pos,
-        data.efc_force,
-        on,
-        by,
-        normal_by,
-        np.ascontiguousarray(point, dtype=np.float64),
+        con.geom, con.efc_address, con.dim, con.frame, con.pos, data.efc_force, on, by, normal_by, point
     )
 
 
-@njit(types.Tuple((_V, types.float64))(_IA, _IA, _IA, _IA, _MA, _MA, _V, _B, _B, _B, _V), cache=True)
+@njit(types.Tuple((_V, types.float64))(_IM, _IA, _IA, _MA, _MA, _V, _B, _B, _B, _V), cache=True)
 def _sum_contacts(
-    geom1: np.ndarray,
-    geom2: np.ndarray,
+    geom: np.ndarray,
     efc_address: np.ndarray,
     dim: np.ndarray,
     frame: np.ndarray,
@@ -71,10 +68,10 @@ def _sum_contacts(
     """See :func:`contact_wrench`."""
     wrench = np.zeros(6)
     normal = 0.0
-    for i in range(geom1.shape[0]):
-        g1, g2 = geom1[i], geom2[i]
+    for i in range(geom.shape[0]):
+        g1, g2 = geom[i, 0], geom[i, 1]
         if on[g1] and by[g2]:
-            sign, other = -1.0, g2  # geom1 receives the opposite of the force on geom2
+            sign, other = -1.0, g2  # geom[0] receives the opposite of the force on geom[1]
         elif on[g2] and by[g1]:
             sign, other = 1.0, g1
         else:

@@ -59,6 +59,7 @@ class World:
 
     def __post_init__(self) -> None:
         self._tool_mask = geom_mask(self.model, self.tool_geom_ids)
+        self._not_tool_mask = ~self._tool_mask
         self._fixture_mask = geom_mask(self.model, self.fixture_geom_ids)
 
     def true_contact_wrench(self) -> tuple[F64, float]:
@@ -67,8 +68,9 @@ class World:
         Returns:
             ((6,) [N, Nm] force and moment about the tip point, normal force on the fixture [N]).
         """
+        data = self.data
         return contact_wrench(
-            self.data, self._tool_mask, ~self._tool_mask, self._fixture_mask, self.data.xpos[self.tip_body_id]
+            data, self._tool_mask, self._not_tool_mask, self._fixture_mask, data.xpos[self.tip_body_id]
         )
 
 

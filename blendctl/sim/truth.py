@@ -34,11 +34,8 @@ class GroundTruth:
         """Read this step's truth (before the controller acts)."""
         world = self._world
         self.wrench_true, self.normal_force_n = world.true_contact_wrench()
-        # Python bools: a fixture's numpy comparison gives numpy.bool_, and the referee's
-        # "is False" (not yet happened) must not be fooled by numpy.False_.
-        self.flags = {
-            k: bool(v) for k, v in world.fixture.flags(world.model, world.data, self.normal_force_n).items()
-        }
+        # Python bools already (Fixture.flags), as the referee's "is False" needs
+        self.flags = world.fixture.flags(world.model, world.data, self.normal_force_n)
 
     def process_complete(self) -> bool:
         """Whether the fixture's success condition holds now (SPEC.md)."""

@@ -14,9 +14,7 @@ from blendctl.vocabulary import TRUE_END_FLAG, Method
 def true_end(bo: rc.BO, truth: dict[str, bool]) -> bool | None:
     """Whether the BO's true end event holds now (None when the ground truth has no such flag)."""
     flag = TRUE_END_FLAG.get(bo.kind)
-    if flag is None or flag not in truth:
-        return None
-    return truth[flag]  # a plain bool: GroundTruth.update coerces every fixture flag
+    return None if flag is None else truth.get(flag)  # a plain bool (Fixture.flags), else None
 
 
 class OraclePolicy(SwitchingPolicy):
