@@ -29,7 +29,8 @@ of the controller's own compute per step (from the end of one ``mj_step`` to the
 next, minus any wait for the detector's answer): p50, p99, p99.9 and max [us]; the detector's
 latency from window to answer and the loop's waits for it, apart; and the garbage collections
 that ran in the loop (count, longest). ``--floor`` adds the floor: ``mj_step`` plus pinocchio's
-terms of (1) on the same scene, per step. ``--json FILE`` writes every number printed.
+terms of (1) on the same scene, per step. ``--json FILE`` writes every number printed;
+``--table BEFORE.json AFTER.json`` prints the README's speed table from two such files.
 
 Ratios measured in one run are what to compare: the machine is shared and absolute times
 drift by tens of percent between runs.
@@ -247,8 +248,40 @@ def print_views_cost(
     return out
 
 
+def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
+    """The README's speed table (markdown) from two ``--json`` reports of the same processes.
+
+    Per process: the floor (``--floor``), the loop before and after with its ratio to the floor of
+    the same report and its real-time factor, and the controller's p99.9 (``--latency``) where
+    measured.
+    """
+
+    def cell(row: dict[str, Any]) -> str:
+        ratio = f", {row['loop_us'] / row['floor_us']:.1f}x floor" if "floor_us" in row else ""
+        return f"{row['loop_us']:.0f} us{ratio}, {row['rtf']:.1f}x real time"
+
+    def tail(row: dict[str, Any]) -> str:
+        lat = row.get("latency")
+        return f"{lat['controller_us']['p99.9']:.0f} us" if lat else "-"
+
+    rows_before = {r["process"]: r for r in before["rows"]}
+    lines = [
+        f"| process ({after['method']}) | floor [us/step] | before ({before['code_version']}) "
+        f"| after ({after['code_version']}) | compute p99.9 before -> after |",
+        "|---|---|---|---|---|",
+    ]
+    for row in after["rows"]:
+        old = rows_before.get(row["process"])
+        if old is None:
+            continue
+        floor = f"{row['floor_us']:.0f}" if "floor_us" in row else "-"
+        p999 = f"{tail(old)} -> {tail(row)}"
+        lines.append(f"| {row['process']} | {floor} | {cell(old)} | {cell(row)} | {p999} |")
+    return "\n".join(lines)
+
+
 def main() -> None:
-    """Run the benchmark and print one line per process."""
+    """Run the benchmark and print one line per process (``--table``: render two reports)."""
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("processes", nargs="*", default=["touch"])
     parser.add_argument("--pos", default="A")
@@ -269,7 +302,19 @@ def main() -> None:
     parser.add_argument("--floor", action="store_true", help="also time the floor: mj_step + pinocchio terms")
     parser.add_argument("--latency", action="store_true", help="per-step controller compute distribution")
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write every number to FILE")
+    parser.add_argument(
+        "--table",
+        type=Path,
+        nargs=2,
+        default=None,
+        metavar=("BEFORE", "AFTER"),
+        help="print the README's speed table from two --json reports, and run nothing",
+    )
     args = parser.parse_args()
+    if args.table is not None:
+        before, after = (json.loads(f.read_text(encoding="utf-8")) for f in args.table)
+        print(speed_table(before, after))
+        return
     report: dict[str, Any] = {
         "method": args.method,
         "position": args.pos,
