@@ -29,15 +29,19 @@ The URDF is also stored as the attachment ``robot_description.urdf``. Wrenches a
 base frame (``world``) about the tool tip, as ``/step`` logs them.
 
 The per-step messages have a fixed layout (every string and sequence length is known when the log
-opens), so each is a byte template built once (:class:`CdrLayout`) whose numbers are written in
-place: encoding costs a few numpy copies instead of a generic serializer's per-field Python calls.
-Decoders never see the difference; ``tests/test_foxglove.py`` reads every topic with
-``mcap-ros2-support`` and ``mcap-protobuf-support``.
+opens), so each is built once (:class:`CdrLayout`) as its constant bytes around slots for the
+numbers: a step's views cost two numpy calls per number type (every float64, every float32 number
+as bytes, which the messages slice), a few ``struct`` packs (the stamp, the joints' poses) and one
+``bytes.join`` per message, instead of a generic serializer's per-field Python calls. Decoders never
+see the difference; ``tests/test_foxglove.py`` compares every layout with ``mcap-ros2-support``'s
+serializer and reads every topic with ``mcap-ros2-support`` and ``mcap-protobuf-support``.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -135,8 +139,8 @@ class CdrLayout:
 
     Build it field by field in the message's order; every ``*_slot`` method returns the byte
     offset to write that number (or array) at, honouring CDR's alignment (to the value's size,
-    counted from the end of the 4-byte encapsulation header). :meth:`fill` then writes values
-    into a copy of the template.
+    counted from the end of the 4-byte encapsulation header). :meth:`template` gives the constant
+    bytes that the slots' numbers are spliced into.
     """
 
     def __init__(self) -> None:
@@ -196,93 +200,96 @@ class CdrLayout:
         return np.frombuffer(bytes(self._buf), dtype=np.uint8).copy()
 
 
-class _StampedTemplate:
-    """A fixed-layout CDR message with stamps and float64 runs, filled by two indexed writes.
+_STAMP = struct.Struct("<II")
+"""A ``builtin_interfaces/Time`` as CDR lays it: sec (non-negative here), nanosec."""
 
-    The body after the 4-byte encapsulation header is viewed as uint32 and as float64 (CDR aligns
-    from there), so every stamp and every number is written by one fancy-indexed assignment.
+_POSE = struct.Struct("<7d")
+"""A ``geometry_msgs/Transform``: translation x, y, z, rotation x, y, z, w (float64)."""
+
+_UINT32 = struct.Struct("<I")
+
+
+class _Spliced:
+    """A fixed-layout CDR message as its constant bytes around variable runs: one join encodes it.
+
+    ``slots`` are the (offset, size in bytes) of the layout's variable runs, in message order;
+    :meth:`join` puts one value of that size in each. Encoding a message then costs one list
+    assignment and one ``bytes.join``, no numpy call and no Python call per field.
     """
 
-    def __init__(self, layout: CdrLayout, stamps: list[int], slots: list[tuple[int, int]]) -> None:
-        raw = layout.template()
-        self._size = raw.size
-        body = np.zeros(-(-(raw.size - 4) // 8) * 8, dtype=np.uint8)  # padded to whole float64s
-        body[: raw.size - 4] = raw[4:]
-        self._buf = np.concatenate((raw[:4], body))
-        self._u4 = self._buf[4:].view("<u4")
-        self._f8 = self._buf[4:].view("<f8")
-        self._sec = np.array([(at - 4) // 4 for at in stamps])
-        self._f8_index = np.concatenate([np.arange(n) + (at - 4) // 8 for at, n in slots])
+    def __init__(self, layout: CdrLayout, slots: Sequence[tuple[int, int]]) -> None:
+        raw = layout.template().tobytes()
+        parts: list[bytes] = []
+        end = 0
+        for at, size in slots:
+            if at < end:
+                raise ValueError(f"slot at byte {at} overlaps the one before it (ending at byte {end})")
+            parts += [raw[end:at], b""]
+            end = at + size
+        self._parts = [*parts, raw[end:]]
+        self.sizes = tuple(size for _, size in slots)
+        """Bytes of each slot, in message order."""
 
-    def encode(self, t_ns: int, values: F64) -> bytes:
-        """The message stamped ``t_ns`` with ``values`` (every run's numbers, concatenated)."""
-        sec, nsec = divmod(t_ns, 1_000_000_000)
-        self._u4[self._sec] = sec
-        self._u4[self._sec + 1] = nsec
-        self._f8[self._f8_index] = values
-        return self._buf[: self._size].tobytes()
+    def join(self, values: Sequence[bytes]) -> bytes:
+        """The message with ``values`` (one per slot, of :attr:`sizes` bytes) in its slots."""
+        parts = self._parts
+        parts[1::2] = values
+        return b"".join(parts)
 
 
-def _tf_template(pairs: Sequence[tuple[str, str]]) -> _StampedTemplate:
-    """A ``TFMessage`` of the (parent, child) frame pairs; one float64 run of 7 per transform."""
+def _tf_template(pairs: Sequence[tuple[str, str]]) -> _Spliced:
+    """A ``TFMessage`` of the (parent, child) frame pairs; slots: each transform's stamp and pose."""
     lay = CdrLayout()
     lay.uint32(len(pairs))
-    stamps, slots = [], []
+    slots = []
     for parent, child in pairs:
-        stamps.append(lay.header(parent))
+        slots.append((lay.header(parent), _STAMP.size))
         lay.string(child)
-        slots.append((lay.float64_slot(7), 7))  # translation xyz, rotation xyzw: contiguous
-    return _StampedTemplate(lay, stamps, slots)
+        slots.append((lay.float64_slot(7), _POSE.size))  # translation xyz, rotation xyzw: contiguous
+    return _Spliced(lay, slots)
 
 
-def _joint_state_template(names: Sequence[str]) -> _StampedTemplate:
+def _joint_state_template(names: Sequence[str]) -> _Spliced:
+    """A ``JointState`` of ``names``; slots: the stamp, then position, velocity, effort (float64)."""
     lay = CdrLayout()
-    stamp = lay.header("")
+    slots = [(lay.header(""), _STAMP.size)]
     lay.uint32(len(names))
     for name in names:
         lay.string(name)
-    slots = []
     for _ in range(3):  # position, velocity, effort
         lay.uint32(len(names))
-        slots.append((lay.float64_slot(len(names)), len(names)))
-    return _StampedTemplate(lay, [stamp], slots)
+        slots.append((lay.float64_slot(len(names)), 8 * len(names)))
+    return _Spliced(lay, slots)
 
 
-def _wrench_template(frame_id: str) -> _StampedTemplate:
+def _wrench_template(frame_id: str) -> _Spliced:
+    """A ``WrenchStamped`` in ``frame_id``; slots: the stamp, force and torque (6 float64)."""
     lay = CdrLayout()
-    stamp = lay.header(frame_id)
-    return _StampedTemplate(lay, [stamp], [(lay.float64_slot(6), 6)])
+    slots = [(lay.header(frame_id), _STAMP.size)]
+    slots.append((lay.float64_slot(6), 48))
+    return _Spliced(lay, slots)
 
 
-def _float32_template(n: int) -> tuple[np.ndarray, int]:
+def _float32_template(*runs: int) -> _Spliced:
+    """A message of float32 fields only (``/pqm``, ``/detector``); one slot per run of ``runs``."""
     lay = CdrLayout()
-    at = lay.float32_slot(n)
-    return lay.template(), at
+    return _Spliced(lay, [(lay.float32_slot(n), 4 * n) for n in runs])
 
 
-@dataclass(frozen=True)
-class _BlendTemplate:
-    """The ``blendctl_msgs/msg/Blend`` message of a recipe with ``n_bos`` BOs, written in place."""
+def _blend_template(n_bos: int) -> _Spliced:
+    """The ``blendctl_msgs/msg/Blend`` of ``n_bos`` BOs; slots: w_BO, the current BO, E_tank and rho."""
+    lay = CdrLayout()
+    lay.uint32(n_bos)
+    slots = [(lay.float32_slot(n_bos), 4 * n_bos)]
+    slots.append((lay.uint32_slot(), 4))
+    slots.append((lay.float32_slot(2), 8))
+    return _Spliced(lay, slots)
 
-    buf: np.ndarray  # the message, uint8
-    weights: np.ndarray  # (n_bos,) float32 view of w_BO
-    active: np.ndarray  # (1,) uint32 view of the current BO
-    tank: np.ndarray  # (2,) float32 view of E_tank [J] and rho
 
-    @classmethod
-    def build(cls, n_bos: int) -> _BlendTemplate:
-        lay = CdrLayout()
-        lay.uint32(n_bos)
-        w_at = lay.float32_slot(n_bos)
-        active_at = lay.uint32_slot()
-        tank_at = lay.float32_slot(2)
-        buf = lay.template()
-        return cls(
-            buf,
-            buf[w_at : w_at + 4 * n_bos].view("<f4"),
-            buf[active_at : active_at + 4].view("<u4"),
-            buf[tank_at : tank_at + 8].view("<f4"),
-        )
+def _cuts(sizes: Sequence[int], item_bytes: int) -> tuple[slice, ...]:
+    """Byte slices of consecutive runs of ``sizes`` items of ``item_bytes`` each."""
+    ends = np.cumsum([0, *sizes]) * item_bytes
+    return tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
 
 
 def string_message(text: str) -> bytes:
@@ -355,34 +362,45 @@ class FoxgloveViews:
         model = dyn.model
         urdf_xml = dyn.urdf_xml
         self._every = int(every_n_steps)
-        self._k = 0
-        self._thresholds = np.asarray([*thresholds, math.nan], dtype=float)  # last: the hold
+        self._wait = 0  # steps until the next views: the first step has them
         self._fixture_body = world.model.body(world.fixture.frame_body).id
         base = model.frames[1].name  # the URDF's root link
-        self._base_body = world.model.body(base).id
         self._links = _kinematic_tree(model)
-        self._believed = _xyzquat(np.asarray(believed.position_m, dtype=float), believed.quaternion_wxyz())
         pairs = [(WORLD_FRAME, base)] + [(link.parent, link.child) for link in self._links]
         pairs += [(WORLD_FRAME, FIXTURE_TRUE_FRAME), (WORLD_FRAME, FIXTURE_BELIEVED_FRAME)]
         self._tf = _tf_template(pairs)
-        self._tf_values = np.zeros((len(pairs), 7))
+        # /tf's slots: (stamp, pose) per transform; fixed links and the believed fixture written once
+        self._poses = [b""] * len(pairs)
         for j, link in enumerate(self._links, start=1):
             if not link.joint:
-                self._tf_values[j] = link.fixed
-        self._tf_values[-1] = self._believed
+                self._poses[j] = _POSE.pack(*link.fixed.tolist())
+        believed_pose = _xyzquat(np.asarray(believed.position_m, dtype=float), believed.quaternion_wxyz())
+        self._poses[-1] = _POSE.pack(*believed_pose.tolist())
+        self._tf_slots = [b""] * (2 * len(pairs))
+        self._mujoco_rows = ((0, world.model.body(base).id), (len(pairs) - 2, self._fixture_body))
         moving = [(j, link.joint) for j, link in enumerate(self._links, start=1) if link.joint]
         kinds = [model.joints[joint].shortname() for _, joint in moving]
         if not all(kind in _AXIS_OF for kind in kinds):  # the Panda's seven are all JointModelRZ
             raise ValueError(f"/tf places revolute joints about a frame axis only, got {kinds}")
-        self._moving = np.array([j for j, _ in moving], dtype=int)
-        self._axes = np.array([_AXIS_OF[kind] for kind in kinds])
-        self._placements = np.array([pin.SE3ToXYZQUAT(model.jointPlacements[joint]) for _, joint in moving])
-        self._q_index = np.array([model.joints[joint].idx_q for _, joint in moving], dtype=int)
+        self._moving_rows = tuple(j for j, _ in moving)
+        self._turns = _RevoluteTurns(
+            np.array([pin.SE3ToXYZQUAT(model.jointPlacements[joint]) for _, joint in moving]),
+            np.array([_AXIS_OF[kind] for kind in kinds]),
+            np.array([model.joints[joint].idx_q for _, joint in moving], dtype=int),
+        )
+        n_joints, n_bos = len(JOINT_NAMES), len(thresholds)
         self._joints = _joint_state_template(JOINT_NAMES)
         self._wrench = _wrench_template(WORLD_FRAME)
-        self._pqm, self._pqm_at = _float32_template(len(PQM_NAMES))
-        self._det, self._det_at = _float32_template(3)
-        self._blend = _BlendTemplate.build(len(thresholds))
+        self._pqm = _float32_template(len(PQM_NAMES))
+        self._det = _float32_template(2, 1)  # y_hat and its moving average; delta
+        self._blend = _blend_template(n_bos)
+        # the byte runs of _write()'s two concatenations: q, q_dot, tau, the 3 wrenches; the PQMs,
+        # the detector, w_BO, the tank
+        self._f8_cuts = _cuts([n_joints] * 3 + [6] * 3, 8)
+        self._f4_cuts = _cuts([len(PQM_NAMES), 2, n_bos, 2], 4)
+        thresholds_f4 = np.asarray([*thresholds, math.nan], dtype=float).astype("<f4")  # last: the hold
+        self._threshold_f4 = tuple(thresholds_f4[i : i + 1].tobytes() for i in range(n_bos + 1))
+        self._active_u4 = tuple(_UINT32.pack(i) for i in range(n_bos + 1))
 
         ros = "ros2msg"
         self._ch_tf = log.add_channel("/tf", "tf2_msgs/msg/TFMessage", ros, Msgdefs.TF_MESSAGE, "cdr")
@@ -409,66 +427,90 @@ class FoxgloveViews:
 
     def step(self, t_s: float, rec: StepRecord) -> None:
         """Log this step's views if one is due (the first step, then every ``every_n_steps``)."""
-        k = self._k
-        self._k = k + 1
-        if k % self._every:
+        if self._wait:  # the steps without views: one compare, one store
+            self._wait -= 1
             return
-        log, t_ns = self._log, round(t_s * 1e9)
-        log.message_ns(self._ch_tf, t_ns, self._tf_bytes(rec.q, t_ns))
-        log.message_ns(
-            self._ch_joints, t_ns, self._joints.encode(t_ns, np.concatenate((rec.q, rec.dq, rec.tau)))
-        )
-        for ch, wrench in zip(
-            self._ch_wrench, (rec.wrench_cmd, rec.wrench_ext_est, rec.wrench_true), strict=True
-        ):
-            log.message_ns(ch, t_ns, self._wrench.encode(t_ns, wrench))
-        pqm = self._pqm
-        pqm[self._pqm_at : self._pqm_at + 4 * len(PQM_NAMES)].view("<f4")[:] = rec.pqm
-        log.message_ns(self._ch_pqm, t_ns, pqm.tobytes())
-        det = self._det
-        active = int(rec.active_bo[0])
-        det[self._det_at : self._det_at + 12].view("<f4")[:] = (*rec.detector, self._thresholds[active])
-        log.message_ns(self._ch_det, t_ns, det.tobytes())
-        blend = self._blend
-        blend.weights[:] = rec.weights
-        blend.active[0] = active
-        blend.tank[:] = rec.tank
-        log.message_ns(self._ch_blend, t_ns, blend.buf.tobytes())
+        self._wait = self._every - 1
+        self._write(t_s, rec)
 
-    def _tf_bytes(self, q: F64, t_ns: int) -> bytes:
-        """The ``/tf`` message: the joints' placements at ``q``, MuJoCo's fixture and base."""
-        values, mj = self._tf_values, self._world.data
-        values[self._moving] = _revolute_placements(self._placements, self._axes, q[self._q_index])
-        for row, body in ((0, self._base_body), (-2, self._fixture_body)):
-            values[row, :3] = mj.xpos[body]
-            values[row, 3:6] = mj.xquat[body, 1:]  # MuJoCo's w, x, y, z -> x, y, z, w
-            values[row, 6] = mj.xquat[body, 0]
-        return self._tf.encode(t_ns, values.ravel())
+    def _write(self, t_s: float, rec: StepRecord) -> None:
+        """This step's message on every topic, in one order (the log's bytes depend on it)."""
+        t_ns = round(t_s * 1e9)
+        stamp = _STAMP.pack(*divmod(t_ns, 1_000_000_000))
+        # every number of the views as bytes, two numpy calls per type; the messages slice them
+        f8 = np.concatenate(
+            (rec.q, rec.dq, rec.tau, rec.wrench_cmd, rec.wrench_ext_est, rec.wrench_true), dtype="<f8"
+        ).tobytes()
+        q, dq, tau, *wrenches = map(f8.__getitem__, self._f8_cuts)
+        f4 = np.concatenate((rec.pqm, rec.detector, rec.weights, rec.tank), dtype="<f4").tobytes()
+        pqm, detector, weights, tank = map(f4.__getitem__, self._f4_cuts)
+        active = int(rec.active_bo[0])
+        message = self._log.message_ns
+        message(self._ch_tf, t_ns, self._tf.join(self._tf_values(stamp, rec.q)))
+        message(self._ch_joints, t_ns, self._joints.join((stamp, q, dq, tau)))
+        for ch, wrench in zip(self._ch_wrench, wrenches, strict=True):
+            message(ch, t_ns, self._wrench.join((stamp, wrench)))
+        message(self._ch_pqm, t_ns, self._pqm.join((pqm,)))
+        message(self._ch_det, t_ns, self._det.join((detector, self._threshold_f4[active])))
+        message(self._ch_blend, t_ns, self._blend.join((weights, self._active_u4[active], tank)))
+
+    def _tf_values(self, stamp: bytes, q: F64) -> list[bytes]:
+        """The ``/tf`` slots: the joints' placements at ``q``, MuJoCo's base and fixture, all stamped."""
+        poses, mj = self._poses, self._world.data
+        for row, pose in zip(self._moving_rows, self._turns.poses(q), strict=True):
+            poses[row] = pose
+        for row, body in self._mujoco_rows:
+            x, y, z = mj.xpos[body].tolist()
+            w, qx, qy, qz = mj.xquat[body].tolist()  # MuJoCo's w, x, y, z -> x, y, z, w
+            poses[row] = _POSE.pack(x, y, z, qx, qy, qz, w)
+        slots = self._tf_slots
+        slots[0::2] = (stamp,) * len(poses)
+        slots[1::2] = poses
+        return slots
 
 
 _AXIS_OF = {"JointModelRX": 0, "JointModelRY": 1, "JointModelRZ": 2}
 
 
-def _revolute_placements(placements: F64, axes: np.ndarray, angles: F64) -> F64:
-    """liMi of revolute joints (n, 7): each joint's placement M_j times a turn by q_j about its axis.
+class _RevoluteTurns:
+    """liMi of revolute joints: each joint's placement M_j times a turn by q_j about its axis.
 
     The translation is M_j's (a turn about the joint's own origin moves nothing there); the
     rotation is the quaternion product q(M_j) * (sin(q_j/2) e_axis, cos(q_j/2)), in x, y, z, w.
+    The placements are taken apart once; per call numpy computes the sines and cosines and plain
+    float arithmetic the products (a handful of joints: cheaper than numpy calls on tiny arrays,
+    and IEEE float64 either way).
+
+    Args:
+        placements: (n, 7) M_j: translation [m], quaternion x, y, z, w.
+        axes: (n,) axis of each turn in M_j's frame: 0, 1, 2 for x, y, z.
+        q_index: (n,) index of each joint's angle in q.
     """
-    half = 0.5 * np.asarray(angles)
-    s, c = np.sin(half), np.cos(half)
-    v, w = placements[:, 3:6], placements[:, 6]
-    out = placements.copy()
-    rows = np.arange(len(axes))
-    # (v, w) * (s e, c) = (w s e + c v + s v x e, w c - s v.e), e the unit axis
-    vxe = np.zeros_like(v)
-    a, b = (axes + 1) % 3, (axes + 2) % 3
-    vxe[rows, a] = v[rows, b]  # v x e_k = v_b e_a - v_a e_b for (k, a, b) cyclic
-    vxe[rows, b] = -v[rows, a]
-    out[:, 3:6] = c[:, None] * v + s[:, None] * vxe
-    out[rows, 3 + axes] += w * s
-    out[:, 6] = w * c - s * v[rows, axes]
-    return out
+
+    def __init__(self, placements: F64, axes: np.ndarray, q_index: np.ndarray) -> None:
+        self._q_index = np.asarray(q_index, dtype=int)
+        joints = []
+        for (tx, ty, tz, *v, w), k in zip(
+            np.asarray(placements, dtype=float).tolist(), axes.tolist(), strict=True
+        ):
+            a, b = (k + 1) % 3, (k + 2) % 3
+            vxe = [0.0, 0.0, 0.0]
+            vxe[a], vxe[b] = v[b], -v[a]  # v x e_k = v_b e_a - v_a e_b for (k, a, b) cyclic
+            joints.append((tx, ty, tz, *v, w, *vxe, k, v[k]))
+        self._joints = tuple(joints)
+
+    def poses(self, q: F64) -> list[bytes]:
+        """Each joint's liMi at the angles of ``q`` [rad], as a 7-float64 ``geometry_msgs/Transform``."""
+        half = 0.5 * q[self._q_index]
+        out = []
+        for (tx, ty, tz, vx, vy, vz, w, ex, ey, ez, k, vk), s, c in zip(
+            self._joints, np.sin(half).tolist(), np.cos(half).tolist(), strict=True
+        ):
+            # (v, w) * (s e, c) = (w s e + c v + s v x e, w c - s v.e), e the unit axis
+            xyz = [c * vx + s * ex, c * vy + s * ey, c * vz + s * ez]
+            xyz[k] += w * s
+            out.append(_POSE.pack(tx, ty, tz, *xyz, w * c - s * vk))
+        return out
 
 
 def tip_frame_chain(links: Sequence[tuple[str, str]]) -> list[str]:

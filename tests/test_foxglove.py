@@ -24,15 +24,20 @@ from test_disturbances import SHIFT  # the 2 mm shift in establish contact
 
 from blendctl.executor import run_trial
 from blendctl.foxglove import (
+    _POSE,
+    _STAMP,
     FIXTURE_BELIEVED_FRAME,
     FIXTURE_TRUE_FRAME,
     URDF_ATTACHMENT,
     VIEW_EVERY_N_STEPS,
     WORLD_FRAME,
     Msgdefs,
-    _BlendTemplate,
-    _revolute_placements,
+    _blend_template,
+    _float32_template,
+    _joint_state_template,
+    _RevoluteTurns,
     _tf_template,
+    _wrench_template,
     tip_frame_chain,
 )
 from blendctl.recipe import parse_recipe, recipes_dir
@@ -64,6 +69,7 @@ def logged(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     log = tmp_path_factory.mktemp("foxglove") / "touch.mcap"
     run_trial(parse_recipe(text, "touch.yaml"), text, "A", Method.ORACLE, 1, log)
     messages: dict[str, list[tuple[int, Any]]] = defaultdict(list)
+    raw: dict[str, list[bytes]] = defaultdict(list)
     with open(log, "rb") as fh:
         reader = make_reader(fh, decoder_factories=[Ros2Decoders(), ProtobufDecoders()])
         schemas = {
@@ -72,10 +78,12 @@ def logged(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         }
         for _, channel, message, decoded in reader.iter_decoded_messages(topics=list(TOPICS)):
             messages[channel.topic].append((message.log_time, decoded))
+            raw[channel.topic].append(message.data)
         attachments = {a.name: a for a in reader.iter_attachments()}
     return {
         "path": log,
         "messages": messages,
+        "raw": raw,
         "schemas": schemas,
         "attachments": attachments,
         "run": read_run(log),
@@ -212,16 +220,47 @@ def test_the_step_schema_names_its_layout(logged: dict[str, Any]) -> None:
     assert f"MSG: blendctl_msgs/Step{n_bos}Bo\n" in step.data.decode()
 
 
-def test_the_template_encoder_writes_what_the_ros2_serializer_writes() -> None:
+def _ros2_encoder(schema: str, msgdef: str) -> Any:
+    return serialize_dynamic(schema, msgdef)[schema]
+
+
+CDR_MSGDEFS = {
+    "/tf": Msgdefs.TF_MESSAGE,
+    "/joint_states": Msgdefs.JOINT_STATE,
+    "/wrench/commanded": Msgdefs.WRENCH_STAMPED,
+    "/wrench/estimated": Msgdefs.WRENCH_STAMPED,
+    "/wrench/true": Msgdefs.WRENCH_STAMPED,
+    "/pqm": Msgdefs.PQM,
+    "/detector": Msgdefs.DETECTOR,
+    "/blend": Msgdefs.BLEND,
+    "/robot_description": Msgdefs.STRING,
+}
+
+
+def test_every_cdr_message_of_the_log_is_what_the_ros2_serializer_writes(logged: dict[str, Any]) -> None:
+    # the fixed-layout messages of a real run, byte for byte, re-encoded from their decoded fields
+    assert set(CDR_MSGDEFS) == set(TOPICS) - {"/scene"}
+    for topic, msgdef in CDR_MSGDEFS.items():
+        encode = _ros2_encoder(TOPICS[topic], msgdef)
+        decoded, raw = logged["messages"][topic], logged["raw"][topic]
+        assert len(decoded) == len(raw) > 0, topic
+        for (_, msg), data in list(zip(decoded, raw, strict=True))[::7]:
+            assert encode(msg) == data, topic
+
+
+_STAMP_BYTES = _STAMP.pack(12, 345)
+_STAMP_DICT = {"sec": 12, "nanosec": 345}
+
+
+def test_the_tf_layout_writes_what_the_ros2_serializer_writes() -> None:
     pairs = [(WORLD_FRAME, "a"), ("a", "bb"), ("bb", "c_frame")]
     values = np.random.default_rng(0).standard_normal((3, 7))
-    t_ns = 12 * 10**9 + 345
-    encode = serialize_dynamic("tf2_msgs/msg/TFMessage", Msgdefs.TF_MESSAGE)["tf2_msgs/msg/TFMessage"]
+    encode = _ros2_encoder("tf2_msgs/msg/TFMessage", Msgdefs.TF_MESSAGE)
     expected = encode(
         {
             "transforms": [
                 {
-                    "header": {"stamp": {"sec": 12, "nanosec": 345}, "frame_id": parent},
+                    "header": {"stamp": _STAMP_DICT, "frame_id": parent},
                     "child_frame_id": child,
                     "transform": {
                         "translation": dict(zip("xyz", v[:3], strict=True)),
@@ -232,16 +271,53 @@ def test_the_template_encoder_writes_what_the_ros2_serializer_writes() -> None:
             ]
         }
     )
-    assert _tf_template(pairs).encode(t_ns, values.ravel()) == expected
+    tf = _tf_template(pairs)
+    slots = [part for v in values for part in (_STAMP_BYTES, _POSE.pack(*v))]
+    assert tf.sizes == (8, 56) * 3
+    assert tf.join(slots) == expected
 
 
-def test_the_blend_template_writes_what_the_ros2_serializer_writes() -> None:
+def test_the_joint_state_and_wrench_layouts_write_what_the_ros2_serializer_writes() -> None:
+    q, dq, tau, wrench = np.random.default_rng(1).standard_normal((4, 7))
+    encode = _ros2_encoder("sensor_msgs/msg/JointState", Msgdefs.JOINT_STATE)
+    header = {"stamp": _STAMP_DICT, "frame_id": ""}
+    expected = encode(
+        {
+            "header": header,
+            "name": JOINT_NAMES,
+            "position": q.tolist(),
+            "velocity": dq.tolist(),
+            "effort": tau.tolist(),
+        }
+    )
+    joints = _joint_state_template(JOINT_NAMES)
+    assert joints.join((_STAMP_BYTES, q.tobytes(), dq.tobytes(), tau.tobytes())) == expected
+    encode = _ros2_encoder("geometry_msgs/msg/WrenchStamped", Msgdefs.WRENCH_STAMPED)
+    force, torque = (dict(zip("xyz", v, strict=True)) for v in wrench[:6].reshape(2, 3).tolist())
+    expected = encode(
+        {"header": {**header, "frame_id": WORLD_FRAME}, "wrench": {"force": force, "torque": torque}}
+    )
+    assert _wrench_template(WORLD_FRAME).join((_STAMP_BYTES, wrench[:6].tobytes())) == expected
+
+
+def test_the_pqm_and_detector_layouts_write_what_the_ros2_serializer_writes() -> None:
+    pqm = np.arange(len(PQM_NAMES), dtype=np.float32) / 8  # exact in float32
+    encode = _ros2_encoder("blendctl_msgs/msg/Pqm", Msgdefs.PQM)
+    expected = encode(dict(zip(PQM_NAMES, pqm.tolist(), strict=True)))
+    assert _float32_template(len(PQM_NAMES)).join((pqm.tobytes(),)) == expected
+    det = np.array([0.25, float("nan"), -1.5], dtype=np.float32)
+    encode = _ros2_encoder("blendctl_msgs/msg/Detector", Msgdefs.DETECTOR)
+    expected = encode(dict(zip(("y_hat", "moving_average", "threshold"), det.tolist(), strict=True)))
+    assert _float32_template(2, 1).join((det[:2].tobytes(), det[2:].tobytes())) == expected
+
+
+def test_the_blend_layout_writes_what_the_ros2_serializer_writes() -> None:
     weights, active, tank = [0.25, 0.75, 0.0], 1, [3.5, 0.5]  # exact in float32
-    encode = serialize_dynamic("blendctl_msgs/msg/Blend", Msgdefs.BLEND)["blendctl_msgs/msg/Blend"]
+    encode = _ros2_encoder("blendctl_msgs/msg/Blend", Msgdefs.BLEND)
     expected = encode({"weights": weights, "active_bo": active, "tank_energy_j": tank[0], "valve": tank[1]})
-    blend = _BlendTemplate.build(len(weights))
-    blend.weights[:], blend.active[0], blend.tank[:] = weights, active, tank
-    assert blend.buf.tobytes() == expected
+    blend = _blend_template(len(weights))
+    f4 = np.array([*weights, *tank], dtype="<f4").tobytes()
+    assert blend.join((f4[:12], active.to_bytes(4, "little"), f4[12:])) == expected
 
 
 def _resolve(message: Any, path: str) -> Any:
@@ -279,14 +355,52 @@ def test_the_shipped_layout_reads_topics_and_fields_the_log_has(logged: dict[str
     assert panels["RawMessages!events"]["topicPath"] in first
 
 
+def _poses(turns: _RevoluteTurns, angles: np.ndarray) -> np.ndarray:
+    return np.frombuffer(b"".join(turns.poses(angles)), dtype="<f8").reshape(-1, 7)
+
+
 @pytest.mark.parametrize("axis", [0, 1, 2])
-def test_revolute_placements_are_pinocchios_joint_placement_times_the_turn(axis: int) -> None:
+def test_revolute_turns_are_pinocchios_joint_placement_times_the_turn(axis: int) -> None:
     rng = np.random.default_rng(axis)
     placements = np.array([pin.SE3ToXYZQUAT(pin.SE3.Random()) for _ in range(6)])
     angles = rng.uniform(-3.0, 3.0, 6)
-    got = _revolute_placements(placements, np.full(6, axis), angles)
+    got = _poses(_RevoluteTurns(placements, np.full(6, axis), np.arange(6)), angles)
     for m, q, out in zip(placements, angles, got, strict=True):
         turn = np.zeros(3)
         turn[axis] = q
         expected = pin.XYZQUATToSE3(m) * pin.SE3(pin.exp3(turn), np.zeros(3))
         np.testing.assert_allclose(pin.XYZQUATToSE3(out).homogeneous, expected.homogeneous, atol=1e-12)
+
+
+def _revolute_placements_numpy(placements: np.ndarray, axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """The former /tf code (numpy, vectorised), kept as the reference the logs were written with."""
+    half = 0.5 * np.asarray(angles)
+    s, c = np.sin(half), np.cos(half)
+    v, w = placements[:, 3:6], placements[:, 6]
+    out = placements.copy()
+    rows = np.arange(len(axes))
+    vxe = np.zeros_like(v)
+    a, b = (axes + 1) % 3, (axes + 2) % 3
+    vxe[rows, a] = v[rows, b]
+    vxe[rows, b] = -v[rows, a]
+    out[:, 3:6] = c[:, None] * v + s[:, None] * vxe
+    out[rows, 3 + axes] += w * s
+    out[:, 6] = w * c - s * v[rows, axes]
+    return out
+
+
+def test_revolute_turns_are_bit_for_bit_the_former_vectorised_code() -> None:
+    # the same float64 operations in the same order: signed zeros and the last bit included
+    rng = np.random.default_rng(7)
+    r = np.sqrt(0.5)
+    panda_like = [[0, 0, 0.333, 0, 0, 0, 1], [0, -0.316, 0, r, 0, 0, r], [0.0825, 0, 0, -r, 0, 0, r]]
+    signed_zeros = [[0.0, -0.0, 0.0, -0.0, 0.0, -0.0, 1.0], [-0.0, 0.0, -0.0, 0.0, -1.0, 0.0, -0.0]]
+    random = [pin.SE3ToXYZQUAT(pin.SE3.Random()) for _ in range(5)]
+    placements = np.array(panda_like + signed_zeros + random, dtype=float)
+    n = len(placements)
+    special = [0.0, -0.0, np.pi, -np.pi, 2 * np.pi, 1e-300, -1e-17, 1e3]
+    for axes in (np.full(n, 0), np.full(n, 1), np.full(n, 2), rng.integers(0, 3, n)):
+        turns = _RevoluteTurns(placements, axes, np.arange(n)[::-1])
+        for angles in [np.array((special * 2)[:n]), *rng.uniform(-4.0, 4.0, (20, n))]:
+            expected = _revolute_placements_numpy(placements, axes, angles[::-1])
+            assert _poses(turns, angles).tobytes() == expected.tobytes()
