@@ -72,23 +72,36 @@ def bare_step_us(recipe: Recipe, position: str, seed: int, n_steps: int = 5000) 
     return (time.perf_counter() - t0) / n_steps * 1e6
 
 
-def in_loop_physics_us(trial: Callable[[], TrialResult]) -> float:
-    """Mean wall time of ``mj_step`` [us] inside one closed-loop trial (an instrumented run)."""
-    total = [0.0, 0]
-    step = mujoco.mj_step
+def in_loop_physics_us(trial: Callable[[], TrialResult]) -> tuple[float, float]:
+    """Mean wall times [us] of ``mj_step`` and of pinocchio's terms of (1) inside one closed-loop
+    trial (an instrumented run): the floor of that very trial, contacts included."""
+    from blendctl.dynamics import PandaDynamics
 
-    def timed(model: Any, data: Any) -> None:
+    totals = {"mj_step": [0.0, 0], "pinocchio": [0.0, 0]}
+    step, compute = mujoco.mj_step, PandaDynamics.compute
+
+    def timed_step(model: Any, data: Any) -> None:
         t0 = time.perf_counter()
         step(model, data)
-        total[0] += time.perf_counter() - t0
-        total[1] += 1
+        totals["mj_step"][0] += time.perf_counter() - t0
+        totals["mj_step"][1] += 1
 
-    setattr(executor.mujoco, "mj_step", timed)  # noqa: B010 - the module attribute the loop calls
+    def timed_compute(self: PandaDynamics, q: Any, dq: Any) -> Any:
+        t0 = time.perf_counter()
+        out = compute(self, q, dq)
+        totals["pinocchio"][0] += time.perf_counter() - t0
+        totals["pinocchio"][1] += 1
+        return out
+
+    setattr(executor.mujoco, "mj_step", timed_step)  # noqa: B010 - the module attribute the loop calls
+    setattr(PandaDynamics, "compute", timed_compute)  # noqa: B010
     try:
         trial()
     finally:
         setattr(executor.mujoco, "mj_step", step)  # noqa: B010
-    return total[0] / max(total[1], 1) * 1e6
+        setattr(PandaDynamics, "compute", compute)  # noqa: B010
+    physics, pin = (t / max(n, 1) * 1e6 for t, n in totals.values())
+    return physics, pin
 
 
 def floor_us(recipe: Recipe, position: str, seed: int, n_steps: int = 5000) -> float:
@@ -251,30 +264,35 @@ def print_views_cost(
 def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
     """The README's speed table (markdown) from two ``--json`` reports of the same processes.
 
-    Per process: the floor (``--floor``), the loop before and after with its ratio to the floor of
-    the same report and its real-time factor, and the controller's p99.9 (``--latency``) where
+    Per process: the floor (mj_step + pinocchio's terms, ``--floor``) in free space and inside the
+    trial (contacts included), the loop before and after with its ratio to each report's own
+    in-trial floor and its real-time factor, and the controller's p99.9 (``--latency``) where
     measured.
     """
 
+    def in_trial(row: dict[str, Any]) -> float:
+        return float(row["physics_us"] + row["pinocchio_us"])
+
     def cell(row: dict[str, Any]) -> str:
-        ratio = f", {row['loop_us'] / row['floor_us']:.1f}x floor" if "floor_us" in row else ""
-        return f"{row['loop_us']:.0f} us{ratio}, {row['rtf']:.1f}x real time"
+        return f"{row['loop_us']:.0f} ({row['loop_us'] / in_trial(row):.1f}x), {row['rtf']:.1f}x"
 
     def tail(row: dict[str, Any]) -> str:
         lat = row.get("latency")
-        return f"{lat['controller_us']['p99.9']:.0f} us" if lat else "-"
+        return f"{lat['controller_us']['p99.9']:.0f}" if lat else "-"
 
     rows_before = {r["process"]: r for r in before["rows"]}
     lines = [
-        f"| process ({after['method']}) | floor [us/step] | before ({before['code_version']}) "
-        f"| after ({after['code_version']}) | compute p99.9 before -> after |",
+        f"| process ({after['method']}) | floor free / in trial [us] | loop [us] (x in-trial floor), "
+        f"real-time factor: before ({before['code_version']}) | after ({after['code_version']}) "
+        "| compute p99.9 [us] before -> after |",
         "|---|---|---|---|---|",
     ]
     for row in after["rows"]:
         old = rows_before.get(row["process"])
         if old is None:
             continue
-        floor = f"{row['floor_us']:.0f}" if "floor_us" in row else "-"
+        free = f"{row['floor_us']:.0f}" if "floor_us" in row else "-"
+        floor = f"{free} / {in_trial(row):.0f}"
         p999 = f"{tail(old)} -> {tail(row)}"
         lines.append(f"| {row['process']} | {floor} | {cell(old)} | {cell(row)} | {p999} |")
     return "\n".join(lines)
@@ -361,7 +379,7 @@ def main() -> None:
                 loops.append(trial().loop_wall_s)
                 trials.append(time.perf_counter() - t0)
             loop_us = statistics.median(loops) / steps * 1e6
-            physics_us = in_loop_physics_us(trial)
+            physics_us, pinocchio_us = in_loop_physics_us(trial)
             bare_us = bare_step_us(recipe, args.pos, args.seed)
             sim_s = result.duration_s
             rtf, best = sim_s / statistics.median(loops), sim_s / min(loops)
@@ -375,6 +393,7 @@ def main() -> None:
                 "steps": steps,
                 "loop_us": loop_us,
                 "physics_us": physics_us,
+                "pinocchio_us": pinocchio_us,
                 "bare_us": bare_us,
                 "rtf": rtf,
                 "rtf_best": best,
@@ -384,9 +403,12 @@ def main() -> None:
             }
             if args.floor:
                 row["floor_us"] = floor_us(recipe, args.pos, args.seed)
+                in_trial = physics_us + pinocchio_us
                 print(
-                    f"  floor (mj_step + pinocchio terms): {row['floor_us']:.1f} us/step; loop / floor "
-                    f"{loop_us / row['floor_us']:.1f}; peak memory {row['peak_rss_mib']:.0f} MiB"
+                    f"  floor (mj_step + pinocchio terms): {row['floor_us']:.1f} us/step in free space, "
+                    f"{in_trial:.1f} inside this trial (contacts); loop / floor "
+                    f"{loop_us / row['floor_us']:.1f} and {loop_us / in_trial:.1f}; "
+                    f"peak memory {row['peak_rss_mib']:.0f} MiB"
                 )
             if args.latency:
                 row["latency"] = lat = latency(trial)
