@@ -1,0 +1,55 @@
+"""The README's speed table is rendered from two bench_loop.py --json reports (scripts/bench_loop.py)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "bench_loop.py"
+
+
+def _bench_module() -> Any:
+    spec = importlib.util.spec_from_file_location("bench_loop", SCRIPT)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _report(version: str, loop_us: float, latency: bool) -> dict[str, Any]:
+    row: dict[str, Any] = {
+        "process": "usb",
+        "loop_us": loop_us,
+        "physics_us": 70.0,
+        "pinocchio_us": 30.0,
+        "floor_us": 50.0,
+        "rtf": 1000.0 / loop_us,
+    }
+    if latency:
+        row["latency"] = {"controller_us": {"p50": 1.0, "p99": 2.0, "p99.9": 1234.4, "max": 5.0}}
+    other = {**row, "process": "touch"}
+    return {"method": "oracle", "code_version": version, "rows": [row, other]}
+
+
+def test_the_table_has_both_floors_each_reports_ratio_and_the_tail() -> None:
+    table = _bench_module().speed_table(_report("0.1.0+old", 400.0, True), _report("0.1.0+new", 200.0, False))
+    lines = table.splitlines()
+    assert "before (0.1.0+old)" in lines[0] and "after (0.1.0+new)" in lines[0]
+    usb = next(line for line in lines if line.startswith("| usb |"))
+    # in-trial floor 70 + 30 = 100 us: 400 us is 4.0x of it, 200 us 2.0x; p99.9 where measured only
+    assert usb == "| usb | 50 / 100 | 400 (4.0x), 2.5x | 200 (2.0x), 5.0x | 1234 -> - |"
+    assert len(lines) == 2 + 2
+
+
+def test_the_script_prints_the_table_from_two_files(tmp_path: Path) -> None:
+    before, after = tmp_path / "before.json", tmp_path / "after.json"
+    before.write_text(json.dumps(_report("0.1.0+old", 400.0, True)))
+    new = _report("0.1.0+new", 200.0, True)
+    after.write_text(json.dumps({**new, "rows": new["rows"][:1]}))  # usb only
+    command = [sys.executable, str(SCRIPT), "--table", str(before), str(after)]
+    out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
+    assert out.count("| usb |") == 1 and "| touch |" not in out  # only the processes in both
