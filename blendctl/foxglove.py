@@ -161,33 +161,28 @@ class CdrLayout:
         self.uint32(len(raw))
         self._buf.extend(raw)
 
+    def _slot(self, alignment: int, size: int) -> int:
+        """``size`` zero bytes aligned to ``alignment``; their offset."""
+        self._align(alignment)
+        at = len(self._buf)
+        self._buf.extend(b"\x00" * size)
+        return at
+
     def stamp_slot(self) -> int:
         """A ``builtin_interfaces/Time`` (int32 sec, uint32 nanosec); its offset."""
-        self._align(4)
-        at = len(self._buf)
-        self._buf.extend(b"\x00" * 8)
-        return at
+        return self._slot(4, 8)
 
     def float64_slot(self, n: int) -> int:
         """``n`` consecutive float64 values; the offset of the first."""
-        self._align(8)
-        at = len(self._buf)
-        self._buf.extend(b"\x00" * (8 * n))
-        return at
+        return self._slot(8, 8 * n)
 
     def uint32_slot(self) -> int:
         """One uint32 value; its offset."""
-        self._align(4)
-        at = len(self._buf)
-        self._buf.extend(b"\x00" * 4)
-        return at
+        return self._slot(4, 4)
 
     def float32_slot(self, n: int) -> int:
         """``n`` consecutive float32 values; the offset of the first."""
-        self._align(4)
-        at = len(self._buf)
-        self._buf.extend(b"\x00" * (4 * n))
-        return at
+        return self._slot(4, 4 * n)
 
     def header(self, frame_id: str) -> int:
         """A ``std_msgs/Header`` with a constant frame id; the offset of its stamp."""
