@@ -23,8 +23,6 @@ from blendctl.control import kernels
 from blendctl.sim.robot import TIP_FRAME
 from blendctl.state import F64, RobotState
 
-_NO_BIAS = np.zeros(6)  # never written: the kernel only reads it
-
 
 class PandaDynamics:
     """Rigid-body dynamics of the Panda with its tool, from the URDF text MuJoCo also compiles."""
@@ -70,7 +68,7 @@ class PandaDynamics:
         terms: tuple[F64, F64, F64, F64, F64, F64, F64],
         observer: MomentumObserver,
         wrench_noise: F64,
-        wrench_bias: F64 = _NO_BIAS,
+        wrench_bias: F64,
     ) -> RobotState:
         """Assemble the :class:`RobotState` of (1) from :meth:`compute`'s terms.
 

@@ -49,7 +49,8 @@ def test_cartesian_terms_are_consistent(world_and_dyn) -> None:
     q = READY_Q + 0.1
     dq = np.linspace(-0.3, 0.3, 7)
     terms = dyn.compute(q, dq)
-    state = dyn.snapshot(0.0, q, dq, np.zeros(7), terms, MomentumObserver(200.0, 0.001), np.zeros(6))
+    observer = MomentumObserver(200.0, 0.001)  # its first step: tau_ext = 0
+    state = dyn.snapshot(0.0, q, dq, np.zeros(7), terms, observer, np.zeros(6), np.zeros(6))
     mass, minv, _cor, grav, jac, jdot, _ = terms
     assert np.allclose(minv @ mass, np.eye(7), atol=1e-9)
     assert np.allclose(state.lambda_c, np.linalg.inv(jac @ np.linalg.inv(mass) @ jac.T), atol=1e-9)
@@ -92,7 +93,7 @@ def _press(world, dyn, force_n: float, noise_n: float, seconds: float, force_gai
         q, dq = data.qpos[:7].copy(), data.qvel[:7].copy()
         terms = dyn.compute(q, dq)
         noise = np.concatenate((rng.normal(0, noise_n, 3), np.zeros(3)))
-        state = dyn.snapshot(t, q, dq, tau_applied, terms, observer, noise)
+        state = dyn.snapshot(t, q, dq, tau_applied, terms, observer, noise, np.zeros(6))
         if start is None:
             start = (state.position.copy(), state.rotation.copy())
         wrench_d = np.array([0.0, 0.0, -force_n * smoothstep(t, 0.5), 0.0, 0.0, 0.0])
