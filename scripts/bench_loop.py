@@ -28,9 +28,14 @@ With ``--latency`` it runs one more instrumented trial per process and prints th
 of the controller's own compute per step (from the end of one ``mj_step`` to the start of the
 next, minus any wait for the detector's answer): p50, p99, p99.9 and max [us]; the detector's
 latency from window to answer and the loop's waits for it, apart; and the garbage collections
-that ran in the loop (count, longest). ``--floor`` adds the floor: ``mj_step`` plus pinocchio's
-terms of (1) on the same scene, per step. ``--json FILE`` writes every number printed;
-``--table BEFORE.json AFTER.json`` prints the README's speed table from two such files.
+that ran in the loop (count, longest). The step's compute is split into the controller proper,
+the simulation side (ground truth, referee, disturbances: what a real robot does not run) and
+logging (MCAP writer, Foxglove topics: what a real cell hands to a logger thread), each with its
+distribution, and the slowest steps are named with the part that made them slow.
+
+``--floor`` adds the floor: ``mj_step`` plus pinocchio's terms of (1) on the same scene, per
+step. ``--json FILE`` writes every number printed; ``--table BEFORE.json AFTER.json`` prints the
+README's speed table from two such files.
 
 Ratios measured in one run are what to compare: the machine is shared and absolute times
 drift by tens of percent between runs.
@@ -130,17 +135,53 @@ def percentiles_us(samples: np.ndarray) -> dict[str, float]:
     return {"p50": float(q[0]), "p99": float(q[1]), "p99.9": float(q[2]), "max": float(samples.max() * 1e6)}
 
 
-def latency(trial: Callable[[], TrialResult]) -> dict[str, Any]:
-    """One instrumented trial: controller compute per step, detector latency and waits, GC."""
+PHASES: dict[str, tuple[tuple[str, str, str], ...]] = {
+    # what a real cell's 1 kHz callback would not run: the simulator's judge and its disturbances
+    "simulation": (
+        ("blendctl.sim.truth", "GroundTruth", "update"),
+        ("blendctl.referee", "Referee", "new_true_ends"),
+        ("blendctl.referee", "Referee", "check"),
+        ("blendctl.sim.disturbances", "Disturber", "step"),
+    ),
+    # what a real cell hands to a logger thread: the MCAP writer and the Foxglove topics
+    "logging": (
+        ("blendctl.runlog", "RunLogWriter", "step"),
+        ("blendctl.runlog", "RunLogWriter", "event"),
+        ("blendctl.foxglove", "FoxgloveViews", "step"),
+    ),
+    # the controller's own parts, named in the outliers (the controller is the rest of the step)
+    "sense": (("blendctl.executor", "Proprioception", "sense"),),
+    "sequencer": (
+        ("blendctl.sequencer", "BOSequencer", "step"),
+        ("blendctl.sequencer", "BOSequencer", "end_step"),
+    ),
+}
+"""Parts of a step timed apart by :func:`latency`: (module, class, method) per part."""
+
+
+def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str, Any]:
+    """One instrumented trial: controller compute per step, detector latency and waits, GC.
+
+    Between the end of one ``mj_step`` and the start of the next, minus any wait for the
+    detector's answer, is ``controller_us`` (everything the loop computes). It splits into
+    ``split_us``: ``simulation`` (the ground truth, the referee and the disturbances, which a real
+    robot does not run), ``logging`` (the MCAP writer and the Foxglove topics, which a real cell
+    would hand to a logger thread) and ``controller`` (the rest: sensing, pinocchio, PQMs,
+    switching, blending, UFIC, torques, tank, building the log row). ``outliers`` are the slowest
+    steps, each with its parts and whether a garbage collection ran in it.
+    """
     import gc
+    import importlib
     from concurrent.futures import Future
 
     from blendctl.memory.detector import Detector
 
     stamps: list[tuple[float, float]] = []
     waits: dict[int, float] = {}
+    parts: dict[str, dict[int, float]] = {name: {} for name in PHASES}
     calls: list[float] = []
     collections: list[float] = []
+    gc_steps: set[int] = set()
     step, result, predict = mujoco.mj_step, Future.result, Detector.predict_features
     gc_start = [0.0]
 
@@ -161,31 +202,68 @@ def latency(trial: Callable[[], TrialResult]) -> dict[str, Any]:
         calls.append(time.perf_counter() - t0)
         return out
 
+    def timed_part(fn: Callable[..., Any], into: dict[int, float]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                k = len(stamps)
+                into[k] = into.get(k, 0.0) + time.perf_counter() - t0
+
+        return timed
+
     def on_gc(phase: str, info: dict[str, Any]) -> None:
         if phase == "start":
             gc_start[0] = time.perf_counter()
         else:
             collections.append(time.perf_counter() - gc_start[0])
+            gc_steps.add(len(stamps))
 
     patches: list[tuple[Any, str, Any, Any]] = [
         (executor.mujoco, "mj_step", timed_step, step),
         (Future, "result", timed_result, result),
         (Detector, "predict_features", timed_predict, predict),
     ]
+    for name, targets in PHASES.items():
+        for module, cls, method in targets:
+            owner = getattr(importlib.import_module(module), cls)
+            original = getattr(owner, method)
+            patches.append((owner, method, timed_part(original, parts[name]), original))
     for owner, name, timed, _ in patches:
         setattr(owner, name, timed)
     gc.callbacks.append(on_gc)
     try:
         trial()
     finally:
-        for owner, name, _, original in patches:
+        for owner, name, _, original in reversed(patches):
             setattr(owner, name, original)
         gc.callbacks.remove(on_gc)
     t = np.asarray(stamps)
     between = t[1:, 0] - t[:-1, 1]  # end of one mj_step to the start of the next
-    wait = np.array([waits.get(k, 0.0) for k in range(1, len(stamps))])
+    steps = range(1, len(stamps))  # the step after mj_step k-1 counts as k
+    wait = np.array([waits.get(k, 0.0) for k in steps])
+    per = {name: np.array([times.get(k, 0.0) for k in steps]) for name, times in parts.items()}
+    compute = between - wait
+    controller = compute - per["simulation"] - per["logging"]
+    outliers = [
+        {
+            "step": int(i + 1),
+            "total_us": float(compute[i] * 1e6),
+            "controller_us": float(controller[i] * 1e6),
+            **{f"{name}_us": float(per[name][i] * 1e6) for name in PHASES},
+            "gc": i + 1 in gc_steps,
+        }
+        for i in np.argsort(compute)[::-1][:n_outliers]
+    ]
     return {
-        "controller_us": percentiles_us(between - wait),
+        "controller_us": percentiles_us(compute),
+        "split_us": {
+            "controller": percentiles_us(controller),
+            "simulation": percentiles_us(per["simulation"]),
+            "logging": percentiles_us(per["logging"]),
+        },
+        "outliers": outliers,
         "detector_wait_us": {"total_ms": float(wait.sum() * 1e3), **percentiles_us(wait[wait > 0])}
         if wait.any()
         else None,
@@ -261,13 +339,21 @@ def print_views_cost(
     return out
 
 
+def _outlier(row: dict[str, Any]) -> str:
+    """One slow step as text: its total, its largest part, and a garbage collection if one ran."""
+    named = {name: row[f"{name}_us"] for name in ("simulation", "logging", "sense", "sequencer")}
+    named["other controller"] = row["controller_us"] - row["sense_us"] - row["sequencer_us"]
+    top = max(named, key=lambda k: named[k])
+    return f"{row['step']} {row['total_us']:.0f} ({top} {named[top]:.0f}{', gc' if row['gc'] else ''})"
+
+
 def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
     """The README's speed table (markdown) from two ``--json`` reports of the same processes.
 
     Per process: the floor (mj_step + pinocchio's terms, ``--floor``) in free space and inside the
     trial (contacts included), the loop before and after with its ratio to each report's own
-    in-trial floor and its real-time factor, and the controller's p99.9 (``--latency``) where
-    measured.
+    in-trial floor and its real-time factor, and the step's compute p99.9 (``--latency``) where
+    measured, with the controller proper's (simulation side and logging left out) in brackets.
     """
 
     def in_trial(row: dict[str, Any]) -> float:
@@ -278,7 +364,11 @@ def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
 
     def tail(row: dict[str, Any]) -> str:
         lat = row.get("latency")
-        return f"{lat['controller_us']['p99.9']:.0f}" if lat else "-"
+        if not lat:
+            return "-"
+        split = lat.get("split_us")  # reports from before the split have the total only
+        proper = f" (controller {split['controller']['p99.9']:.0f})" if split else ""
+        return f"{lat['controller_us']['p99.9']:.0f}{proper}"
 
     rows_before = {r["process"]: r for r in before["rows"]}
     lines = [
@@ -418,6 +508,12 @@ def main() -> None:
                     f"p99.9 {c['p99.9']:.0f}, max {c['max']:.0f} us; gc {lat['gc']['collections']} "
                     f"collections, longest {lat['gc']['longest_us']:.0f} us"
                 )
+                for name, q in lat["split_us"].items():
+                    print(
+                        f"    {name:10s} p50 {q['p50']:5.0f}, p99 {q['p99']:5.0f}, "
+                        f"p99.9 {q['p99.9']:5.0f}, max {q['max']:6.0f} us"
+                    )
+                print("  slowest steps (us): " + "; ".join(_outlier(o) for o in lat["outliers"][:5]))
                 if lat["detector_call_us"]:
                     d, w = lat["detector_call_us"], lat["detector_wait_us"]
                     waited = (

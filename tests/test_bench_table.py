@@ -53,3 +53,29 @@ def test_the_script_prints_the_table_from_two_files(tmp_path: Path) -> None:
     command = [sys.executable, str(SCRIPT), "--table", str(before), str(after)]
     out = subprocess.run(command, capture_output=True, text=True, check=True).stdout
     assert out.count("| usb |") == 1 and "| touch |" not in out  # only the processes in both
+
+
+def test_latency_splits_each_step_into_controller_simulation_and_logging(
+    tmp_path: Path, touch_recipe: Any, touch_text: str
+) -> None:
+    """One real touch trial: the parts of every slow step add up to it, and nothing stays patched."""
+    from blendctl.executor import run_trial
+    from blendctl.referee import Referee
+    from blendctl.runlog import RunLogWriter
+
+    bench = _bench_module()
+    originals = (Referee.check, RunLogWriter.step)
+    lat = bench.latency(lambda: run_trial(touch_recipe, touch_text, "A", "oracle", 1, tmp_path / "t.mcap"))
+    assert (Referee.check, RunLogWriter.step) == originals
+    split = lat["split_us"]
+    assert set(split) == {"controller", "simulation", "logging"}
+    for part in split.values():
+        assert 0.0 < part["p50"] <= part["p99"] <= part["p99.9"] <= part["max"]
+    assert split["controller"]["p50"] <= lat["controller_us"]["p50"]
+    totals = [o["total_us"] for o in lat["outliers"]]
+    assert len(totals) == 10 and totals == sorted(totals, reverse=True)
+    assert totals[0] == lat["controller_us"]["max"]
+    for o in lat["outliers"]:
+        parts = o["controller_us"] + o["simulation_us"] + o["logging_us"]
+        assert abs(parts - o["total_us"]) < 1e-6 * o["total_us"]
+        assert o["sense_us"] + o["sequencer_us"] <= o["controller_us"] + 1e-9
