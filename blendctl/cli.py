@@ -507,12 +507,21 @@ def train(
         str | None,
         typer.Option("--transform", help="Input transform: relative (default) or absolute (the raw PQMs)."),
     ] = None,
+    stride: Annotated[
+        int | None,
+        typer.Option(
+            "--stride",
+            help="The LSTM sees every N-th sample of the 500-sample window (default: 1, the paper's 1 kHz; "
+            "N must divide 500).",
+        ),
+    ] = None,
 ) -> None:
     """Train the BiLSTM detectors on labelled logs (leaving one training position out at a time
     to choose the epoch and to measure transfer) and write them to --out."""
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
     from blendctl.memory.features import DEFAULT_TRANSFORM, TRANSFORMS
+    from blendctl.memory.model import DEFAULT_STRIDE, STRIDES
     from blendctl.memory.train import (
         DEFAULT_BUDGET_S,
         MAX_RUNS_PER_MODEL,
@@ -521,15 +530,24 @@ def train(
         TrainConfig,
         train_models,
     )
+    from blendctl.vocabulary import WINDOW
 
     if transform is not None and transform not in TRANSFORMS:
         raise _fail(BlendctlError(f"--transform {transform!r}: choose one of {', '.join(TRANSFORMS)}"))
+    if stride is not None and stride not in STRIDES:
+        raise _fail(
+            BlendctlError(
+                f"--stride {stride}: choose a divisor of the {WINDOW}-sample window leaving 2 or more steps "
+                f"({', '.join(map(str, STRIDES))})"
+            )
+        )
     config = TrainConfig(
         seed=seed,
         budget_s=budget_s or DEFAULT_BUDGET_S,
         max_runs=max_runs or MAX_RUNS_PER_MODEL,
         workers=workers or WORKERS,
         transform=transform or DEFAULT_TRANSFORM,
+        stride=DEFAULT_STRIDE if stride is None else stride,
     )
     progress = Progress(
         TextColumn("{task.description}"),

@@ -43,7 +43,13 @@ from blendctl.memory.model import (
     n_parameters,
     save_model,
 )
-from blendctl.memory.train import TrainConfig, detector_metrics, feature_stats, train_model
+from blendctl.memory.train import (
+    SECONDS_PER_WINDOW_PASS,
+    TrainConfig,
+    detector_metrics,
+    feature_stats,
+    train_model,
+)
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import RunLogWriter, read_run
 
@@ -368,6 +374,19 @@ def test_feature_stats_are_of_the_transformed_windows(runs: list[LabelledRun]) -
     np.testing.assert_allclose(std, flat.std(axis=0), rtol=1e-3, atol=1e-6)
 
 
+def test_feature_stats_of_a_stride_model_are_of_its_decimated_windows(runs: list[LabelledRun]) -> None:
+    x, _ = draw_windows(runs[:2], "establish_contact", np.random.default_rng(0), Sampling(4, 4, 0))
+    model = BiLSTMDetector(stride=5)
+    mean, std = feature_stats(model, x)
+    with torch.inference_mode():
+        f = model.input_features(torch.from_numpy(x)).double().numpy()
+    assert f.shape[1] == WINDOW // 5
+    np.testing.assert_array_equal(f, BiLSTMDetector().input_features(torch.from_numpy(x[:, 4::5])).numpy())
+    flat = f.reshape(-1, 32)
+    np.testing.assert_allclose(mean, flat.mean(axis=0), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(std, flat.std(axis=0), rtol=1e-3, atol=1e-6)
+
+
 def test_replay_runs_every_n_steps(runs: list[LabelledRun]) -> None:
     seg = runs[0].segments_for("establish_contact")[0]
     ends = replay_ends(seg, 10)
@@ -493,6 +512,19 @@ def test_cli_train_writes_models(log_dir: Path, tmp_path: Path) -> None:
     assert (
         side["training"]["epochs_run"] >= 1 and side["detector"]["n_segments"] == 5
     )  # every run held out once
+
+
+def test_cli_train_stride(log_dir: Path, tmp_path: Path) -> None:
+    base = ["train", "establish_contact", "--logs", str(log_dir), "--out", str(tmp_path), "--budget-s", "1"]
+    for bad in ("3", "0", "500"):
+        result = CliRunner().invoke(app, [*base, "--stride", bad])
+        assert result.exit_code == 2 and "--stride" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "establish_contact.json").exists()
+    result = CliRunner().invoke(app, [*base, "--stride", "5"])
+    assert result.exit_code == 0, result.output
+    model, side = load_model(tmp_path / "establish_contact", kind="establish_contact")
+    assert model.stride == side["stride"] == 5 and side["detector"]["n_segments"] == 5
+    assert side["training"]["seconds_per_window_pass"] == pytest.approx(SECONDS_PER_WINDOW_PASS / 5)
 
 
 def test_goal_augmentation_moves_only_the_goal_within_the_tolerances() -> None:

@@ -28,6 +28,25 @@ with the TorchScript call; ``blendctl.switching.learned``). So the LSTM part run
 and frozen TorchScript call (the same output, bit for bit) and the input transform runs in the
 loop's own thread (:meth:`Detector.features`). ONNX Runtime is about 28 % faster with the same
 output, but it would add a dependency; not taken here (issue 16 weighs the runtimes).
+
+Issue 16, re-measured on a loaded machine (load average ~4 on the 2 cores, so every absolute
+value is ~2.5x the table above; read the ratios), the LSTM call alone on real usb features,
+interleaved, median of 300, 1 thread; ONNX Runtime 1.32 in a throwaway venv, not a dependency:
+
+    stride 1  TorchScript 8.6 ms   ONNX Runtime 6.3 ms (0.73)   |diff| <= 1.2e-7
+    stride 2  TorchScript 5.0 ms   ONNX Runtime 3.2 ms (0.65)   |diff| <= 3.2e-8
+    stride 5  TorchScript 2.9 ms   ONNX Runtime 1.5 ms (0.51)   |diff| <= 6.0e-8
+    torch.compile (inductor, stride 1): compiles here (gcc), no faster than TorchScript
+
+A stride (:mod:`blendctl.memory.model`) cuts the call about in proportion to the steps; ONNX
+Runtime is not bit-identical to torch (the golden runs would change) and stays out. Computing
+the forward direction incrementally between calls is not exact: the input transform refers
+every feature to the window's first sample and the forward LSTM starts from zero there, so
+when the window's start moves every forward state changes; only layer 1's forward direction
+could be carried at all (layer 1's backward and both of layer 2's depend on the newest
+samples), an upper bound of 2.3 of 8.6 ms. Exact but not bit-identical (1 ulp of y_hat on
+10-20 % of windows): layer 2's backward output at the last step sees only that step, so it
+is one LSTM cell step instead of 500 (6.9 vs 8.6 ms); not taken, for the golden runs.
 """
 
 from __future__ import annotations
@@ -120,9 +139,10 @@ class Detector:
         self._net: BiLSTMDetector = self.model
         # The LSTM part as one frozen TorchScript call: the same arithmetic, but one call into
         # torch instead of a dozen Python-level ones, each of which takes the GIL back from
-        # the control loop when it runs on the detector thread.
+        # the control loop when it runs on the detector thread. Traced at the model's own
+        # input length (WINDOW // stride steps).
         with torch.inference_mode(False), torch.no_grad():
-            example = torch.zeros(1, WINDOW, INPUT_SIZE)
+            example = torch.zeros(1, self.model.steps, INPUT_SIZE)
             self._lstm = torch.jit.freeze(torch.jit.trace(_Readout(self.model).eval(), example))
 
     @property
@@ -135,9 +155,14 @@ class Detector:
         """Stored input standard deviations (32,)."""
         return self.model.input_std.numpy().copy()
 
+    @property
+    def stride(self) -> int:
+        """The model's stride: its LSTM sees every this-many-th sample of the window."""
+        return self.model.stride
+
     def features(self, window: np.ndarray) -> torch.Tensor:
-        """The model's input transform (:mod:`blendctl.memory.features`) of one raw PQM window
-        (500, 32), oldest sample first, as a (1, 500, 32) tensor.
+        """The model's decimation and input transform (:meth:`BiLSTMDetector.input_features`)
+        of one raw PQM window (500, 32), oldest sample first, as a (1, 500 // stride, 32) tensor.
 
         Split from :meth:`predict_features` so that the loop can run these few dozen small
         tensor operations itself and hand only the LSTM to the detector thread: each small
@@ -161,11 +186,48 @@ class Detector:
         return self.predict_features(self.features(window))
 
 
-def bench(calls: int = 300, seed: int = 0) -> dict[str, Any]:
-    """Median per-call cost [ms] of the candidate inference paths on one random window."""
+BENCH_STRIDES: tuple[int, ...] = (1, 2, 5)
+"""Strides the benchmark times on the chosen path (:mod:`blendctl.memory.model`)."""
+
+WARMUP_CALLS = 20
+"""Calls of every path before the timed ones."""
+
+
+def _compiled(model: BiLSTMDetector, x: torch.Tensor) -> tuple[Any, str | None]:
+    """``torch.compile(model)`` after one compiling call, or ``None`` and why it failed."""
+    try:
+        compiled = torch.compile(model, dynamic=False)
+        with torch.no_grad():
+            compiled(x)
+    except Exception as exc:  # a missing compiler or header is reported, not raised
+        first = (str(exc).strip().splitlines() or [""])[0][:300]
+        return None, f"{type(exc).__name__}: {first}"
+    return compiled, None
+
+
+def bench(calls: int = 300, seed: int = 0, compile_: bool = True) -> dict[str, Any]:
+    """Median per-call cost [ms] of the candidate inference paths on one random window.
+
+    Every path gets the same (1, 500, 32) raw window and the same weights; the paths run
+    interleaved, one call each per round, so that other load on the machine hits all alike
+    (:data:`WARMUP_CALLS` untimed rounds first). ``torchscript_trace_freeze_stride_N`` is the
+    chosen path for a stride-N model (the decimation and input transform inside the trace, as
+    :class:`Detector` runs them split over two threads); ``torch_compile`` (the inductor
+    backend, stride 1) is timed only if it compiles here, else its error is returned.
+
+    Returns:
+        Per path ``ms`` (median per call), ``y`` (its output), ``stride``, ``threads`` and
+        ``max_abs_diff`` against eager ``no_grad`` at the same stride; ``torch_compile_error``
+        where that path failed; and ``calls``, ``torch`` (version).
+    """
     torch.manual_seed(seed)
     model = BiLSTMDetector().eval()
     x = torch.from_numpy(np.random.default_rng(seed).normal(size=(1, WINDOW, INPUT_SIZE)).astype(np.float32))
+    by_stride: dict[int, BiLSTMDetector] = {}
+    for stride in BENCH_STRIDES:  # the same weights, each stride's decimation
+        m = BiLSTMDetector(stride=stride)
+        m.load_state_dict(model.state_dict())
+        by_stride[stride] = m.eval()
 
     def eager_no_grad() -> torch.Tensor:
         with torch.no_grad():
@@ -175,31 +237,57 @@ def bench(calls: int = 300, seed: int = 0) -> dict[str, Any]:
         with torch.inference_mode():
             return model(x)[0]
 
-    with torch.no_grad():
-        traced = torch.jit.freeze(torch.jit.trace(model, x))
-
-    def scripted() -> torch.Tensor:
+    def frozen(m: BiLSTMDetector) -> Any:
         with torch.no_grad():
-            return traced(x)[0]
+            traced = torch.jit.freeze(torch.jit.trace(m, x))
 
-    paths: dict[str, tuple[Any, int]] = {
-        "eager_no_grad": (eager_no_grad, 1),
-        "eager_inference_mode": (eager_inference, 1),
-        "torchscript_trace_freeze": (scripted, 1),
-        "eager_inference_mode_2_threads": (eager_inference, 2),
+        def call() -> torch.Tensor:
+            with torch.no_grad():
+                return traced(x)[0]
+
+        return call
+
+    # label -> (call, threads, stride)
+    paths: dict[str, tuple[Any, int, int]] = {
+        "eager_no_grad": (eager_no_grad, 1, 1),
+        "eager_inference_mode": (eager_inference, 1, 1),
+        "torchscript_trace_freeze": (frozen(model), 1, 1),
+        "eager_inference_mode_2_threads": (eager_inference, 2, 1),
     }
+    for stride in BENCH_STRIDES[1:]:
+        paths[f"torchscript_trace_freeze_stride_{stride}"] = (frozen(by_stride[stride]), 1, stride)
+    results: dict[str, Any] = {"calls": calls, "torch": torch.__version__}
+    if compile_:
+        torch.set_num_threads(1)
+        compiled, error = _compiled(model, x)
+        if compiled is None:
+            results["torch_compile_error"] = error
+        else:
+
+            def compiled_call() -> torch.Tensor:
+                with torch.no_grad():
+                    return compiled(x)[0]
+
+            paths["torch_compile"] = (compiled_call, 1, 1)
+    with torch.no_grad():
+        reference = {stride: float(m(x)[0]) for stride, m in by_stride.items()}
     times: dict[str, list[float]] = {label: [] for label in paths}
     outputs: dict[str, float] = {}
-    for rep in range(calls + 20):  # interleaved, so that other load on the machine hits all alike
-        for label, (fn, threads) in paths.items():
+    for rep in range(calls + WARMUP_CALLS):
+        for label, (fn, threads, _stride) in paths.items():
             torch.set_num_threads(threads)
             t0 = time.perf_counter()
             outputs[label] = float(fn())
-            if rep >= 20:
+            if rep >= WARMUP_CALLS:
                 times[label].append(time.perf_counter() - t0)
-    results: dict[str, Any] = {
-        label: {"ms": round(1e3 * float(np.median(t)), 3), "y": outputs[label]} for label, t in times.items()
-    }
+    for label, (_fn, threads, stride) in paths.items():
+        results[label] = {
+            "ms": round(1e3 * float(np.median(times[label])), 3),
+            "y": outputs[label],
+            "stride": stride,
+            "threads": threads,
+            "max_abs_diff": abs(outputs[label] - reference[stride]),
+        }
     torch.set_num_threads(1)
     return results
 
@@ -209,4 +297,4 @@ if __name__ == "__main__":
     import sys
 
     if "--bench" in sys.argv:
-        print(json.dumps(bench(), indent=2))
+        print(json.dumps(bench(compile_="--no-compile" not in sys.argv), indent=2))

@@ -1,9 +1,20 @@
 """The BiLSTM termination detector of Sec. II.C.2, and its files.
 
-    u_t = T(s_{t-T+1..t})_t                        the input transform (blendctl.memory.features)
+    w   = s_{t-T+1..t}, every N-th sample ending at t  the input window, stride N (default 1)
+    u_t = T(w)_t                                   the input transform (blendctl.memory.features)
     z_t = (u_t - mean) / std                       standardised, statistics stored with the model
     h_t = [LSTM_f(z_t, h_t-1); LSTM_b(z_t, h_t+1)]  (10)-(12), two bidirectional layers of 64 units
     y_hat = sigmoid(W h_T + b)                      (13) on the window's last step T
+
+Stride. The paper's input is every sample of the last :data:`WINDOW` (0.5 s at 1 kHz), and
+``stride=1`` keeps it, bit for bit. A model with stride N > 1 sees every N-th sample of the
+same 0.5 s ending at the newest one (samples N-1, 2N-1, ..., T-1 of the window: T/N steps,
+N a divisor of T), so the recurrence (10)-(12) runs over T/N steps and one call costs about
+1/N (``python -m blendctl.memory.detector --bench``). The decimation happens in one place,
+:meth:`BiLSTMDetector.input_features`, before the input transform, so training, the replays
+of :mod:`blendctl.memory.train` and the control loop (:mod:`blendctl.memory.detector`) all
+decimate alike; the loop's ring buffer keeps the full window. The stride is stored in the
+sidecar; a sidecar without it (every model before the option) means stride 1.
 
 One model per Table II name (``establish_contact``, ``find_hole``, ...); a model file pair is
 
@@ -11,7 +22,7 @@ One model per Table II name (``establish_contact``, ``find_hole``, ...); a model
   so loading never unpickles and never executes code), with ``format_version`` and ``model``
   in its string metadata so that a weights file cannot silently pair with another sidecar;
 * ``NAME.json``: the sidecar, human-readable: format version, model name, the BO kinds it
-  serves, input size, window, input transform and feature names, input statistics, training
+  serves, input size, window, stride, input transform and feature names, input statistics, training
   data summary, validation and detector metrics, training time, code version.
 
 :func:`load_model` checks both files against each other and against this code and raises
@@ -41,7 +52,8 @@ from blendctl.vocabulary import INPUT_SIZE, MODEL_FOR_KIND, MODEL_NAMES, WINDOW,
 
 FORMAT_VERSION = 2
 """Version of the model file pair; :func:`load_model` refuses any other (1: raw PQMs, no
-input transform; 2: the input transform named in the sidecar)."""
+input transform; 2: the input transform named in the sidecar, and an optional ``stride``,
+1 where absent, so that every version-2 file written before the option loads unchanged)."""
 
 HIDDEN_SIZE = 64
 """Units per direction of each LSTM layer (Sec. III.A) [-]."""
@@ -52,20 +64,46 @@ NUM_LAYERS = 2
 MIN_STD = 1e-6
 """Floor of a stored input standard deviation: a constant PQM channel is divided by 1, not 0."""
 
+DEFAULT_STRIDE = 1
+"""The paper's input: every sample of the window (1 kHz); a sidecar without ``stride`` has it."""
+
+STRIDES: tuple[int, ...] = tuple(n for n in range(1, WINDOW // 2 + 1) if WINDOW % n == 0)
+"""Allowed strides [samples]: the divisors of :data:`WINDOW` that leave at least 2 steps
+(1, 2, 4, 5, 10, 20, 25, ...)."""
+
+
+def check_stride(stride: object) -> int:
+    """``stride`` as an int if it is one of :data:`STRIDES`.
+
+    Raises:
+        ValueError: not an integer, or not a divisor of :data:`WINDOW` leaving 2 steps or more.
+    """
+    if isinstance(stride, bool) or not isinstance(stride, int) or stride not in STRIDES:
+        raise ValueError(
+            f"stride must be an integer dividing the {WINDOW}-sample window into 2 or more steps "
+            f"({', '.join(map(str, STRIDES))}), got {stride!r}"
+        )
+    return stride
+
 
 class BiLSTMDetector(nn.Module):
     """Termination probability of one BO from the last :data:`WINDOW` PQM vectors.
 
-    The input transform (:mod:`blendctl.memory.features`) runs first, inside the model, so
-    training and the loop apply it alike. The input statistics are those of the transformed
-    features, as buffers (saved and loaded with the weights); until :meth:`set_input_stats` is
-    called they are mean 0 and std 1.
+    The window's decimation (``stride``) and the input transform (:mod:`blendctl.memory.features`)
+    run first, inside the model, so training and the loop apply them alike. The input
+    statistics are those of the transformed features, as buffers (saved and loaded with the
+    weights); until :meth:`set_input_stats` is called they are mean 0 and std 1.
 
     Args:
         input_size: PQMs per step.
         hidden_size: Units per direction of each LSTM layer.
         num_layers: Stacked bidirectional layers.
         transform: Input transform name (:data:`blendctl.memory.features.TRANSFORMS`).
+        stride: The LSTM sees every ``stride``-th sample of a :data:`WINDOW`-sample window,
+            ending at the newest (:data:`STRIDES`; 1, the default, is the paper's input).
+
+    Raises:
+        ValueError: an unknown transform or a stride not in :data:`STRIDES`.
     """
 
     input_mean: torch.Tensor
@@ -77,6 +115,7 @@ class BiLSTMDetector(nn.Module):
         hidden_size: int = HIDDEN_SIZE,
         num_layers: int = NUM_LAYERS,
         transform: str = features.DEFAULT_TRANSFORM,
+        stride: int = DEFAULT_STRIDE,
     ) -> None:
         super().__init__()
         if transform not in features.TRANSFORMS:
@@ -85,6 +124,7 @@ class BiLSTMDetector(nn.Module):
             )
         self.input_size = input_size
         self.transform = transform
+        self.stride = check_stride(stride)
         self.register_buffer("input_mean", torch.zeros(input_size))
         self.register_buffer("input_std", torch.ones(input_size))
         self.lstm = nn.LSTM(
@@ -99,16 +139,33 @@ class BiLSTMDetector(nn.Module):
         self.input_mean.copy_(mean)
         self.input_std.copy_(torch.clamp(std, min=MIN_STD))
 
+    @property
+    def steps(self) -> int:
+        """Steps the LSTM runs over per :data:`WINDOW`-sample window: ``WINDOW // stride``."""
+        return WINDOW // self.stride
+
+    def decimate(self, windows: torch.Tensor) -> torch.Tensor:
+        """Every ``stride``-th sample (B, T // stride, input_size) of raw windows (B, T,
+        input_size), ending at the newest; the windows themselves at stride 1."""
+        if self.stride == 1:
+            return windows
+        if windows.shape[-2] % self.stride:
+            raise ValueError(
+                f"window of {windows.shape[-2]} samples is not a multiple of stride {self.stride}"
+            )
+        return windows[..., self.stride - 1 :: self.stride, :]
+
     def input_features(self, windows: torch.Tensor) -> torch.Tensor:
-        """Transformed features (B, T, input_size) of raw PQM windows, before standardising."""
-        return features.apply(windows, self.transform)
+        """Transformed features (B, T // stride, input_size) of raw PQM windows (B, T,
+        input_size), decimated first (:meth:`decimate`), before standardising."""
+        return features.apply(self.decimate(windows), self.transform)
 
     def logits(self, windows: torch.Tensor) -> torch.Tensor:
-        """Pre-sigmoid output ``W h_T + b`` (B,) of raw PQM windows (B, T, input_size)."""
+        """Pre-sigmoid output ``W h_T + b`` (B,) of raw PQM windows (B, T, input_size), (13)."""
         return self.logits_of_features(self.input_features(windows))
 
     def logits_of_features(self, feats: torch.Tensor) -> torch.Tensor:
-        """Pre-sigmoid output (B,) of already transformed features (B, T, input_size)."""
+        """Pre-sigmoid output (B,) of already decimated and transformed features (B, T', input_size)."""
         z = (feats - self.input_mean) / self.input_std
         h, _ = self.lstm(z)  # (B, T, 2d), (12)
         return self.readout(h[:, -1]).squeeze(-1)
@@ -139,8 +196,8 @@ def save_model(path: str | Path, model: BiLSTMDetector, sidecar: Mapping[str, An
         model: The trained detector (its input statistics are saved with it).
         sidecar: At least ``model`` (a Table II name); anything else JSON-able is kept
             (training data summary, validation and detector metrics, training time). The format
-            version, BO kinds, input size, window, architecture, input statistics and code
-            version are filled in here and override the caller's.
+            version, BO kinds, input size, window, stride, architecture, input statistics and
+            code version are filled in here and override the caller's.
 
     Returns:
         The two files written.
@@ -161,6 +218,7 @@ def save_model(path: str | Path, model: BiLSTMDetector, sidecar: Mapping[str, An
         "kinds": kinds_for_model(str(name)),
         "input_size": model.input_size,
         "window": WINDOW,
+        "stride": model.stride,
         "input_transform": model.transform,
         "feature_names": list(features.feature_names(model.transform)),
         "hidden_size": model.lstm.hidden_size,
@@ -210,6 +268,20 @@ def _stats(path: Path, side: Mapping[str, Any], key: str) -> list[float]:
     return [float(v) for v in values]
 
 
+def sidecar_stride(path: Path, side: Mapping[str, Any]) -> int:
+    """The sidecar's ``stride`` (:data:`DEFAULT_STRIDE` where it has none: models written
+    before the option).
+
+    Raises:
+        ModelError: ``stride`` is not one of :data:`STRIDES`.
+    """
+    stride = side.get("stride", DEFAULT_STRIDE)
+    try:
+        return check_stride(stride)
+    except ValueError as exc:
+        raise ModelError(f"{path}: {exc}") from None
+
+
 def _check_sidecar(path: Path, side: Mapping[str, Any], kind: str | None) -> str:
     """Validate the sidecar against this code (and ``kind``); return the model name."""
     _expect(path, side, "format_version", FORMAT_VERSION)
@@ -227,6 +299,7 @@ def _check_sidecar(path: Path, side: Mapping[str, Any], kind: str | None) -> str
         raise ModelError(f"{path}: this is the {name!r} model (for {', '.join(kinds)}); {hint}")
     _expect(path, side, "input_size", INPUT_SIZE)
     _expect(path, side, "window", WINDOW)
+    sidecar_stride(path, side)
     _expect(path, side, "hidden_size", HIDDEN_SIZE)
     _expect(path, side, "num_layers", NUM_LAYERS)
     transform = side.get("input_transform")
@@ -253,7 +326,7 @@ def load_model(path: str | Path, kind: str | None = None) -> tuple[BiLSTMDetecto
 
     Raises:
         ModelError: a file is missing, truncated or corrupt; the sidecar's format version, kind,
-            input size, window or architecture does not fit this code or ``kind``; the weights
+            input size, window, stride or architecture does not fit this code or ``kind``; the weights
             lack a tensor, have an unknown one, a wrong shape or dtype, or do not belong to the
             sidecar (model name, input statistics).
     """
@@ -278,7 +351,7 @@ def load_model(path: str | Path, kind: str | None = None) -> tuple[BiLSTMDetecto
             f"{weights_path}: weights are of model {meta.get('model')!r} format "
             f"{meta.get('format_version')!r}, the sidecar says {name!r} format {FORMAT_VERSION}"
         )
-    model = BiLSTMDetector(transform=str(side["input_transform"]))
+    model = BiLSTMDetector(transform=str(side["input_transform"]), stride=sidecar_stride(sidecar_path, side))
     expected = model.state_dict()
     missing = sorted(set(expected) - set(tensors))
     extra = sorted(set(tensors) - set(expected))

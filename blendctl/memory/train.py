@@ -28,7 +28,9 @@ thread; a forward-only pass for validation and replay costs :data:`FORWARD_FRACT
 the replays (every :data:`EVAL_EVERY` epochs) and validation are reserved first, and the rest
 sizes the windows per segment for :data:`TARGET_EPOCHS` epochs. Counting passes rather than
 seconds keeps training deterministic for a seed: on a loaded machine it takes longer, it does
-not change.
+not change. A model with stride N (:mod:`blendctl.memory.model`) runs its LSTM over 500 / N
+steps, and a pass costs that fraction of a full one (:func:`pass_cost_s`), so the same budget
+buys it about N times the windows.
 
 Measured on this 2-core machine (torch 2.13 CPU; forward + backward + Adam step of 500 x 32
 windows, per window, median of 6 interleaved repeats):
@@ -78,8 +80,10 @@ from blendctl.memory.dataset import (
 )
 from blendctl.memory.detector import first_fire
 from blendctl.memory.model import (
+    DEFAULT_STRIDE,
     MODEL_NAMES,
     BiLSTMDetector,
+    check_stride,
     code_version,
     n_parameters,
     save_model,
@@ -109,6 +113,19 @@ SECONDS_PER_WINDOW_PASS = 0.0105
 """Budgeted cost of one training window pass [s]: forward + backward + Adam, batch 16, one
 thread, denormals flushed (11.4 ms measured alone; 9 ms per pass over a whole training of
 the six models, two processes, window drawing and replays included)."""
+
+
+def pass_cost_s(stride: int = 1) -> float:
+    """Budgeted cost of one training window pass of a stride-``stride`` model [s]:
+    :data:`SECONDS_PER_WINDOW_PASS` times the LSTM's share of the window's steps, 1 / stride.
+
+    The LSTM's recurrence is the cost and it is linear in the steps; measured per window
+    (batch 16, one thread, denormals flushed, interleaved, median of 6; forward only at batch
+    128 in brackets): stride 1 15.9 ms (5.5), stride 2 8.8 ms (2.4), stride 5 2.9 ms (0.77),
+    i.e. 0.55 and 0.18 of stride 1 against the 0.5 and 0.2 used here.
+    """
+    return SECONDS_PER_WINDOW_PASS / stride
+
 
 FORWARD_FRACTION = 0.27
 """Cost of a forward-only window pass (validation, replay; batch 128: 2.8 ms) relative to
@@ -181,12 +198,21 @@ class TrainConfig:
     """Runs per model at most (the learning curve varies it)."""
     transform: str = features.DEFAULT_TRANSFORM
     """Input transform of the model (:data:`blendctl.memory.features.TRANSFORMS`)."""
+    stride: int = DEFAULT_STRIDE
+    """The model's LSTM sees every this-many-th sample of the window (1: the paper's 1 kHz;
+    :data:`blendctl.memory.model.STRIDES`); a pass then costs 1 / stride (:func:`pass_cost_s`)."""
     sampling: Sampling | None = None
     """Windows per segment per epoch (None: sized from the budget, see :func:`plan_sampling`)."""
     val_windows_per_segment: int = VAL_WINDOWS_PER_SEGMENT
     """Held-out windows per segment for the window loss."""
     eval_every: int = EVAL_EVERY
     """Online replay of the folds after every this many epochs (and after the last)."""
+
+    def __post_init__(self) -> None:
+        try:
+            check_stride(self.stride)
+        except ValueError as exc:
+            raise BlendctlError(f"training config: {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -404,6 +430,7 @@ class TrainingRun:
             "threads": cfg.threads,
             "workers": cfg.workers,
             "budget_s": cfg.budget_s,
+            "seconds_per_window_pass": pass_cost_s(cfg.stride),
             "sampling": asdict(self.sampling),
             "augmentation": self.AUGMENTATION,
             "training_time_s": self.training_time_s,
@@ -512,18 +539,23 @@ class ModelPlan:
 
 
 def plan_sampling(
-    budget_s: float, workers: int, plans: Sequence[ModelPlan], epochs: int = TARGET_EPOCHS
+    budget_s: float,
+    workers: int,
+    plans: Sequence[ModelPlan],
+    epochs: int = TARGET_EPOCHS,
+    stride: int = DEFAULT_STRIDE,
 ) -> Sampling:
     """One sampling for every model: the windows per training segment that fit ``budget_s``
     per model on ``workers`` processes, for ``epochs`` epochs, once the replays and validation
     are reserved (1/4 far, 1/4 near the label, 1/2 hard negatives; at least
-    :data:`MIN_WINDOWS_PER_SEGMENT`, at most :data:`MAX_WINDOWS_PER_SEGMENT`).
+    :data:`MIN_WINDOWS_PER_SEGMENT`, at most :data:`MAX_WINDOWS_PER_SEGMENT`), a window pass
+    of a stride-``stride`` model costing :func:`pass_cost_s`.
 
     One sampling for all models, not one per model: a model with long segments (the peg
     searches replay 3-4 times the ticks of the others) pays for them with budget, not with
     fewer training windows.
     """
-    passes = len(plans) * budget_s * workers / SECONDS_PER_WINDOW_PASS
+    passes = len(plans) * budget_s * workers / pass_cost_s(stride)
     forward = FORWARD_FRACTION * sum(p.forward_windows for p in plans)
     sets = epochs * sum(p.segment_sets for p in plans)
     per_segment = int(
@@ -558,7 +590,8 @@ def _bce(model: BiLSTMDetector, x: np.ndarray, y: np.ndarray) -> float:
 
 
 def feature_stats(model: BiLSTMDetector, x: np.ndarray, batch: int = 64) -> tuple[np.ndarray, np.ndarray]:
-    """Per-feature mean and std (32,) of the transformed features of windows ``x`` (B, T, 32).
+    """Per-feature mean and std (32,) of the transformed features of windows ``x`` (B, T, 32)
+    (decimated by the model's stride first, as the model sees them).
 
     Raises:
         TrainingDataError: ``x`` holds no window.
@@ -572,7 +605,7 @@ def feature_stats(model: BiLSTMDetector, x: np.ndarray, batch: int = 64) -> tupl
             f = model.input_features(torch.from_numpy(x[i : i + batch])).double().reshape(-1, x.shape[-1])
             total += f.sum(0).numpy()
             total_sq += (f * f).sum(0).numpy()
-    n = len(x) * x.shape[1]
+    n = len(x) * model.steps  # rows of f: the decimated windows' steps
     mean = total / n
     std = np.sqrt(np.maximum(total_sq / n - mean * mean, 0.0))
     return mean.astype(np.float32), std.astype(np.float32)
@@ -589,7 +622,7 @@ def _run_job(job: Job) -> JobResult:
     val_runs = [runs[i] for i in job.val]
     cfg = job.config
     torch.manual_seed(job.seed)
-    model = BiLSTMDetector(transform=cfg.transform)
+    model = BiLSTMDetector(transform=cfg.transform, stride=cfg.stride)
     counts: dict[str, int] = {}
     rng0 = np.random.default_rng([job.seed, 2, 1])
     x0, y0 = draw_windows(train_runs, job.model, rng0, job.sampling, counts, augment=True)
@@ -799,7 +832,7 @@ def _assemble(
     final = results[FINAL]
     epochs_done = min(len(r.history) for r in results.values())
     epoch, pooled = choose_epoch(folds, cfg.min_epochs)
-    model = BiLSTMDetector(transform=cfg.transform)
+    model = BiLSTMDetector(transform=cfg.transform, stride=cfg.stride)
     model.load_state_dict({k: torch.from_numpy(v) for k, v in final.checkpoints[epoch - 1].items()})
     model.eval()
     by_name = {j.name: j for j in jobs}
@@ -891,7 +924,7 @@ def train_many(
     pool_runs: list[LabelledRun] = []
     epochs = min(cfg.max_epochs, TARGET_EPOCHS) if cfg.sampling is None else cfg.max_epochs
     sampling = cfg.sampling or plan_sampling(
-        cfg.budget_s, cfg.workers, [model_plan(n, chosen[n], cfg, epochs) for n in names], epochs
+        cfg.budget_s, cfg.workers, [model_plan(n, chosen[n], cfg, epochs) for n in names], epochs, cfg.stride
     )
     jobs: dict[str, list[Job]] = {}
     for n in names:
