@@ -26,8 +26,8 @@ and there every return from torch to Python takes the GIL back from the loop; th
 model's dozen Python-level steps then made the loop wait (usb at 50 Hz: 3.1x real time, 6.0x
 with the TorchScript call; ``blendctl.switching.learned``). So the LSTM part runs as one traced
 and frozen TorchScript call (the same output, bit for bit) and the input transform runs in the
-loop's own thread (:meth:`Detector.features`). ONNX Runtime is about 28 % faster with the same
-output, but it would add a dependency; not taken here (issue 16 weighs the runtimes).
+loop's own thread (:meth:`Detector.features`). ONNX Runtime is about 28 % faster, with outputs
+within 1.2e-7 of torch's, but it would add a dependency; not taken (weighed below).
 
 Issue 16, re-measured on a loaded machine (load average ~4 on the 2 cores, so every absolute
 value is ~2.5x the table above; read the ratios), the LSTM call alone on real usb features,
