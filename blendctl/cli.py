@@ -521,7 +521,7 @@ def train(
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
     from blendctl.memory.features import DEFAULT_TRANSFORM, TRANSFORMS
-    from blendctl.memory.model import DEFAULT_STRIDE, STRIDES
+    from blendctl.memory.model import DEFAULT_STRIDE, check_stride
     from blendctl.memory.train import (
         DEFAULT_BUDGET_S,
         MAX_RUNS_PER_MODEL,
@@ -530,17 +530,14 @@ def train(
         TrainConfig,
         train_models,
     )
-    from blendctl.vocabulary import WINDOW
 
     if transform is not None and transform not in TRANSFORMS:
         raise _fail(BlendctlError(f"--transform {transform!r}: choose one of {', '.join(TRANSFORMS)}"))
-    if stride is not None and stride not in STRIDES:
-        raise _fail(
-            BlendctlError(
-                f"--stride {stride}: choose a divisor of the {WINDOW}-sample window leaving 2 or more steps "
-                f"({', '.join(map(str, STRIDES))})"
-            )
-        )
+    if stride is not None:
+        try:
+            check_stride(stride)
+        except ValueError as exc:
+            raise _fail(BlendctlError(f"--stride {stride}: {exc}")) from None
     config = TrainConfig(
         seed=seed,
         budget_s=budget_s or DEFAULT_BUDGET_S,
