@@ -176,19 +176,19 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
 
     from blendctl.memory.detector import Detector
 
-    stamps: list[tuple[float, float]] = []
+    stamps: list[tuple[float, float, float, float]] = []  # wall and thread CPU time around mj_step
     waits: dict[int, float] = {}
     parts: dict[str, dict[int, float]] = {name: {} for name in PHASES}
     calls: list[float] = []
     collections: list[float] = []
     gc_steps: set[int] = set()
-    step, result, predict = mujoco.mj_step, Future.result, Detector.predict_features
+    step, result, predict = mujoco.mj_step, Future.result, Detector.predict
     gc_start = [0.0]
 
     def timed_step(model: Any, data: Any) -> None:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         step(model, data)
-        stamps.append((t0, time.perf_counter()))
+        stamps.append((t0, time.perf_counter(), c0, time.thread_time()))
 
     def timed_result(self: Future[Any], timeout: float | None = None) -> Any:
         t0 = time.perf_counter()
@@ -196,9 +196,9 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
         waits[len(stamps)] = waits.get(len(stamps), 0.0) + time.perf_counter() - t0
         return out
 
-    def timed_predict(self: Detector, features: Any) -> float:
+    def timed_predict(self: Detector, window: Any) -> float:
         t0 = time.perf_counter()
-        out = predict(self, features)
+        out = predict(self, window)
         calls.append(time.perf_counter() - t0)
         return out
 
@@ -223,7 +223,7 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
     patches: list[tuple[Any, str, Any, Any]] = [
         (executor.mujoco, "mj_step", timed_step, step),
         (Future, "result", timed_result, result),
-        (Detector, "predict_features", timed_predict, predict),
+        (Detector, "predict", timed_predict, predict),
     ]
     for name, targets in PHASES.items():
         for module, cls, method in targets:
@@ -245,12 +245,16 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
     wait = np.array([waits.get(k, 0.0) for k in steps])
     per = {name: np.array([times.get(k, 0.0) for k in steps]) for name, times in parts.items()}
     compute = between - wait
+    # the loop thread's own CPU time over the same stretch; the rest of the wall time it was
+    # not running: preempted (another process, a kernel thread, the host) or waiting for the GIL
+    off_cpu = np.maximum(compute - (t[1:, 2] - t[:-1, 3]), 0.0)
     controller = compute - per["simulation"] - per["logging"]
     outliers = [
         {
             "step": int(i + 1),
             "total_us": float(compute[i] * 1e6),
             "controller_us": float(controller[i] * 1e6),
+            "off_cpu_us": float(off_cpu[i] * 1e6),
             **{f"{name}_us": float(per[name][i] * 1e6) for name in PHASES},
             "gc": i + 1 in gc_steps,
         }
@@ -263,6 +267,8 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
             "simulation": percentiles_us(per["simulation"]),
             "logging": percentiles_us(per["logging"]),
         },
+        "off_cpu_us": {"total_ms": float(off_cpu.sum() * 1e3), **percentiles_us(off_cpu)},
+        "on_cpu_us": percentiles_us(compute - off_cpu),
         "outliers": outliers,
         "detector_wait_us": {"total_ms": float(wait.sum() * 1e3), **percentiles_us(wait[wait > 0])}
         if wait.any()
@@ -344,7 +350,10 @@ def _outlier(row: dict[str, Any]) -> str:
     named = {name: row[f"{name}_us"] for name in ("simulation", "logging", "sense", "sequencer")}
     named["other controller"] = row["controller_us"] - row["sense_us"] - row["sequencer_us"]
     top = max(named, key=lambda k: named[k])
-    return f"{row['step']} {row['total_us']:.0f} ({top} {named[top]:.0f}{', gc' if row['gc'] else ''})"
+    off = row.get("off_cpu_us", 0.0)  # absent in reports from before 2026-12-17's second session
+    off_text = f", off the CPU {off:.0f}" if off >= 0.25 * row["total_us"] else ""
+    gc_text = ", gc" if row["gc"] else ""
+    return f"{row['step']} {row['total_us']:.0f} ({top} {named[top]:.0f}{off_text}{gc_text})"
 
 
 def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
@@ -507,6 +516,12 @@ def main() -> None:
                     f"  controller compute per step: p50 {c['p50']:.0f}, p99 {c['p99']:.0f}, "
                     f"p99.9 {c['p99.9']:.0f}, max {c['max']:.0f} us; gc {lat['gc']['collections']} "
                     f"collections, longest {lat['gc']['longest_us']:.0f} us"
+                )
+                on, off = lat["on_cpu_us"], lat["off_cpu_us"]
+                print(
+                    f"    on the CPU p50 {on['p50']:5.0f}, p99 {on['p99']:5.0f}, p99.9 {on['p99.9']:5.0f}, "
+                    f"max {on['max']:6.0f} us; off it (preempted, GIL) p99.9 {off['p99.9']:.0f}, "
+                    f"max {off['max']:.0f} us, {off['total_ms']:.0f} ms in all"
                 )
                 for name, q in lat["split_us"].items():
                     print(

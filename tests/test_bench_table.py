@@ -79,3 +79,35 @@ def test_latency_splits_each_step_into_controller_simulation_and_logging(
         parts = o["controller_us"] + o["simulation_us"] + o["logging_us"]
         assert abs(parts - o["total_us"]) < 1e-6 * o["total_us"]
         assert o["sense_us"] + o["sequencer_us"] <= o["controller_us"] + 1e-9
+        assert 0.0 <= o["off_cpu_us"] <= o["total_us"]
+    assert lat["on_cpu_us"]["p50"] <= lat["controller_us"]["p50"]
+
+
+def test_latency_tells_a_step_that_was_off_the_cpu(
+    tmp_path: Path, touch_recipe: Any, touch_text: str
+) -> None:
+    """A step whose thread sleeps 40 ms is the slowest, and off the CPU for those 40 ms."""
+    import time
+
+    from blendctl.executor import run_trial
+    from blendctl.referee import Referee
+
+    bench = _bench_module()
+    check, calls = Referee.check, [0]
+
+    def sleepy_check(self: Referee, t_s: float) -> None:
+        calls[0] += 1
+        if calls[0] == 300:
+            time.sleep(0.04)
+        check(self, t_s)
+
+    Referee.check = sleepy_check  # type: ignore[method-assign]
+    try:
+        log = tmp_path / "t.mcap"
+        lat = bench.latency(lambda: run_trial(touch_recipe, touch_text, "A", "oracle", 1, log))
+    finally:
+        Referee.check = check  # type: ignore[method-assign]
+    slowest = lat["outliers"][0]
+    assert slowest["step"] == 299  # the 300th check runs in the loop's 300th step, k = 299
+    assert slowest["off_cpu_us"] >= 39_000 and lat["off_cpu_us"]["max"] >= 39_000
+    assert "off the CPU" in bench._outlier(slowest)

@@ -103,9 +103,11 @@ def test_sidecar_round_trip_and_the_loop_path(tmp_path: Path, stride: int) -> No
     with torch.inference_mode():
         want = float(model(torch.from_numpy(w)[None])[0])
         assert float(loaded(torch.from_numpy(w)[None])[0]) == want
+    with torch.inference_mode():
+        assert loaded.input_features(torch.from_numpy(w)[None]).shape == (1, WINDOW // stride, INPUT_SIZE)
     det = Detector(tmp_path / "find_socket", kind="find_socket")
-    assert det.stride == stride and det.features(w).shape == (1, WINDOW // stride, INPUT_SIZE)
-    assert det.predict(w) == pytest.approx(want, abs=1e-7)  # the frozen trace: the same arithmetic
+    # the loop's one frozen call (decimation and transform inside): the same arithmetic, bit for bit
+    assert det.stride == stride and det.predict(w) == want
 
 
 @pytest.mark.parametrize("bad", [3, 0, "5", True, 500])

@@ -24,9 +24,12 @@ The single-thread torch paths are within noise of each other when called alone: 
 LSTM kernels. In the loop, though, the call runs on a worker thread beside the control loop,
 and there every return from torch to Python takes the GIL back from the loop; the eager
 model's dozen Python-level steps then made the loop wait (usb at 50 Hz: 3.1x real time, 6.0x
-with the TorchScript call; ``blendctl.switching.learned``). So the LSTM part runs as one traced
-and frozen TorchScript call (the same output, bit for bit) and the input transform runs in the
-loop's own thread (:meth:`Detector.features`). ONNX Runtime is about 28 % faster, with outputs
+with the TorchScript call; ``blendctl.switching.learned``). So the whole model -- decimation,
+input transform, standardisation, LSTM and readout -- runs as one traced and frozen TorchScript
+call (the same output as eager, bit for bit): TorchScript runs its graph with the GIL released,
+so the worker thread takes the GIL only to start and to return. (Until 2026-12-17 the input
+transform, a few dozen small tensor operations, ran in the loop's own thread instead: 1-1.4 ms
+of the loop's time at every detector tick.) ONNX Runtime is about 28 % faster, with outputs
 within 1.2e-7 of torch's, but it would add a dependency; not taken (weighed below).
 
 Issue 16, re-measured on a loaded machine (load average ~4 on the 2 cores, so every absolute
@@ -52,6 +55,7 @@ is one LSTM cell step instead of 500 (6.9 vs 8.6 ms); not taken, for the golden 
 from __future__ import annotations
 
 import time
+import warnings
 from collections import deque
 from pathlib import Path
 from typing import Any
@@ -108,17 +112,6 @@ class MovingAverageTrigger:
         return sum(self._recent) / len(self._recent) if self._recent else 0.0
 
 
-class _Readout(torch.nn.Module):
-    """sigmoid(logits) of transformed features: the part of the model the thread runs."""
-
-    def __init__(self, model: BiLSTMDetector) -> None:
-        super().__init__()
-        self.model = model
-
-    def forward(self, feats: torch.Tensor) -> torch.Tensor:
-        return torch.sigmoid(self.model.logits_of_features(feats))
-
-
 class Detector:
     """A loaded Table II model, ready for single-window calls in the control loop.
 
@@ -136,14 +129,13 @@ class Detector:
         self.model, self.sidecar = load_model(path, kind)
         self.path = Path(path)
         self.name: str = self.sidecar["model"]
-        self._net: BiLSTMDetector = self.model
-        # The LSTM part as one frozen TorchScript call: the same arithmetic, but one call into
-        # torch instead of a dozen Python-level ones, each of which takes the GIL back from
-        # the control loop when it runs on the detector thread. Traced at the model's own
-        # input length (WINDOW // stride steps).
-        with torch.inference_mode(False), torch.no_grad():
-            example = torch.zeros(1, self.model.steps, INPUT_SIZE)
-            self._lstm = torch.jit.freeze(torch.jit.trace(_Readout(self.model).eval(), example))
+        # The whole model as one frozen TorchScript call (see the module docstring: the GIL),
+        # traced at the raw window's shape; the trace records the model's own stride and
+        # transform, so it warns that its shape check became a constant, which it is.
+        with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            example = torch.zeros(1, WINDOW, INPUT_SIZE)
+            self._frozen = torch.jit.freeze(torch.jit.trace(self.model.eval(), example))
 
     @property
     def input_mean(self) -> np.ndarray:
@@ -160,30 +152,18 @@ class Detector:
         """The model's stride: its LSTM sees every this-many-th sample of the window."""
         return self.model.stride
 
-    def features(self, window: np.ndarray) -> torch.Tensor:
-        """The model's decimation and input transform (:meth:`BiLSTMDetector.input_features`)
-        of one raw PQM window (500, 32), oldest sample first, as a (1, 500 // stride, 32) tensor.
+    def predict(self, window: np.ndarray) -> float:
+        """y_hat in (0, 1) of one raw PQM window (500, 32), oldest sample first, in one frozen
+        TorchScript call (the model's decimation and input transform included).
 
-        Split from :meth:`predict_features` so that the loop can run these few dozen small
-        tensor operations itself and hand only the LSTM to the detector thread: each small
-        operation takes Python's GIL, and a thread that needs it many times per call waits on
-        the loop's switch interval every time (measured: usb at 50 Hz ran at 3.1x real time
-        with the transform on the detector thread, against 6.7x oracle).
+        Raises:
+            ModelError: The window does not have shape (500, 32).
         """
         w = np.asarray(window, dtype=np.float32)
         if w.shape != (WINDOW, INPUT_SIZE):
             raise ModelError(f"{self.path}: window must have shape ({WINDOW}, {INPUT_SIZE}), got {w.shape}")
-        with torch.inference_mode():
-            return self._net.input_features(torch.from_numpy(w)[None])
-
-    def predict_features(self, feats: torch.Tensor) -> float:
-        """y_hat in (0, 1) of one window already transformed by :meth:`features`."""
         with torch.no_grad():
-            return float(self._lstm(feats)[0])
-
-    def predict(self, window: np.ndarray) -> float:
-        """y_hat in (0, 1) of one raw PQM window (500, 32), oldest sample first."""
-        return self.predict_features(self.features(window))
+            return float(self._frozen(torch.from_numpy(w)[None])[0])
 
 
 BENCH_STRIDES: tuple[int, ...] = (1, 2, 5)
@@ -212,7 +192,7 @@ def bench(calls: int = 300, seed: int = 0, compile_: bool = True) -> dict[str, A
     interleaved, one call each per round, so that other load on the machine hits all alike
     (:data:`WARMUP_CALLS` untimed rounds first). ``torchscript_trace_freeze_stride_N`` is the
     chosen path for a stride-N model (the decimation and input transform inside the trace, as
-    :class:`Detector` runs them split over two threads); ``torch_compile`` (the inductor
+    :class:`Detector` runs it); ``torch_compile`` (the inductor
     backend, stride 1) is timed only if it compiles here, else its error is returned.
 
     Returns:

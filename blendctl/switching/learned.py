@@ -134,9 +134,8 @@ class LearnedPolicy(SwitchingPolicy):
         fired = False
         if self._pending is not None:  # the previous tick's window, computed meanwhile
             fired = self._update(self._pending.result())
-        detector = self._detectors[self._index]
-        # The input transform here, the LSTM on the thread (see Detector.features: the GIL).
-        self._pending = self._pool.submit(detector.predict_features, detector.features(window))
+        # the whole model on the thread, one frozen TorchScript call (Detector: the GIL)
+        self._pending = self._pool.submit(self._detectors[self._index].predict, window)
         return fired
 
     def _update(self, y_hat: float) -> bool:
