@@ -132,7 +132,9 @@ def wiggle_rotation(ctx: BOContext, amplitude_rad: float, frequency_hz: float, t
     """Goal orientation tilted by a circular wiggle about base x and y, amplitude ramped in over 0.5 s."""
     a = amplitude_rad * smoothstep(t_s, 0.5)
     w = 2.0 * math.pi * frequency_hz * t_s
-    return axis_angle_matrix(np.array([a * math.sin(w), a * math.cos(w) - a, 0.0])) @ ctx.goal_rotation
+    return kernels.mat_mat(
+        axis_angle_matrix(np.array([a * math.sin(w), a * math.cos(w) - a, 0.0])), ctx.goal_rotation
+    )
 
 
 def _push_in(bo: rc.Insert | rc.Plug, t_s: float, ctx: BOContext) -> Reference:

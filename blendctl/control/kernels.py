@@ -27,6 +27,121 @@ b1 = types.boolean
 Tuple = types.Tuple
 
 
+# --- small dense products, written out -------------------------------------------------------
+# The step's matrices are 3x3 to 7x7. numba's ``@`` and ``np.linalg.inv`` call BLAS and LAPACK
+# (OpenBLAS), whose per-call overhead and code footprint cost more than these few hundred
+# multiply-adds; and in the loop, between MuJoCo and pinocchio, that code is never in cache.
+# Measured 2026-12-17 (usb, oracle, in the loop): the sensing kernel 68-73 -> 35-40 us a step,
+# the whole step 584-623 -> 516 us. Written-out loops also sum in one fixed order on every
+# CPU, where OpenBLAS picks its kernels per CPU model.
+
+
+@njit(M(M, M), cache=True)
+def mat_mat(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
+    """a @ b (m, n) of a (m, k) and b (k, n)."""
+    m, k, n = a.shape[0], a.shape[1], b.shape[1]
+    out = np.empty((m, n))
+    for i in range(m):
+        for j in range(n):
+            acc = 0.0
+            for r in range(k):
+                acc += a[i, r] * b[r, j]
+            out[i, j] = acc
+    return out
+
+
+@njit(M(M, M), cache=True)
+def mat_mat_t(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
+    """a @ b.T (m, n) of a (m, k) and b (n, k)."""
+    m, k, n = a.shape[0], a.shape[1], b.shape[0]
+    out = np.empty((m, n))
+    for i in range(m):
+        for j in range(n):
+            acc = 0.0
+            for r in range(k):
+                acc += a[i, r] * b[j, r]
+            out[i, j] = acc
+    return out
+
+
+@njit(M(M, M), cache=True)
+def mat_t_mat(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
+    """a.T @ b (m, n) of a (k, m) and b (k, n)."""
+    k, m, n = a.shape[0], a.shape[1], b.shape[1]
+    out = np.empty((m, n))
+    for i in range(m):
+        for j in range(n):
+            acc = 0.0
+            for r in range(k):
+                acc += a[r, i] * b[r, j]
+            out[i, j] = acc
+    return out
+
+
+@njit(V(M, V), cache=True)
+def mat_vec(a: F64, x: F64) -> F64:  # pragma: no cover - compiled
+    """a @ x (m,) of a (m, k) and x (k,)."""
+    m, k = a.shape
+    out = np.empty(m)
+    for i in range(m):
+        acc = 0.0
+        for r in range(k):
+            acc += a[i, r] * x[r]
+        out[i] = acc
+    return out
+
+
+@njit(V(V, M), cache=True)
+def vec_mat(x: F64, a: F64) -> F64:  # pragma: no cover - compiled
+    """x @ a = a.T @ x (n,) of x (k,) and a (k, n)."""
+    k, n = a.shape
+    out = np.empty(n)
+    for j in range(n):
+        acc = 0.0
+        for r in range(k):
+            acc += x[r] * a[r, j]
+        out[j] = acc
+    return out
+
+
+@njit(M(M), cache=True)
+def spd_inverse(a: F64) -> F64:  # pragma: no cover - compiled
+    """Inverse of a symmetric positive-definite matrix (n, n) by its Cholesky factor.
+
+    a = L L^T, so a^-1 = L^-T L^-1: L column by column, then its inverse (lower triangular),
+    then the product. A matrix that is not positive definite gives NaN (the square root of a
+    negative pivot), which the loop's NaN guards turn into a controller fault.
+    """
+    n = a.shape[0]
+    low = np.zeros((n, n))
+    for j in range(n):
+        acc = a[j, j]
+        for r in range(j):
+            acc -= low[j, r] * low[j, r]
+        low[j, j] = math.sqrt(acc)
+        for i in range(j + 1, n):
+            acc = a[i, j]
+            for r in range(j):
+                acc -= low[i, r] * low[j, r]
+            low[i, j] = acc / low[j, j]
+    inv_low = np.zeros((n, n))
+    for i in range(n):
+        inv_low[i, i] = 1.0 / low[i, i]
+        for j in range(i):
+            acc = 0.0
+            for r in range(j, i):
+                acc -= low[i, r] * inv_low[r, j]
+            inv_low[i, j] = acc / low[i, i]
+    out = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for r in range(max(i, j), n):
+                acc += inv_low[r, i] * inv_low[r, j]
+            out[i, j] = acc
+    return out
+
+
 @njit(V(M), cache=True)
 def rotation_vector(rot: F64) -> F64:  # pragma: no cover - compiled
     """Rotation vector (axis * angle) [rad] of a 3x3 rotation matrix, robust near 0 and pi."""
@@ -72,8 +187,8 @@ def feedforward_wrench(
     lambda_c: F64, jbar: F64, coriolis: F64, jdot: F64, velocity: F64, acceleration: F64
 ) -> F64:  # pragma: no cover - compiled
     """M_C x_ddot_d + C_C x_dot_d with C_C = Jbar^T C Jbar - M_C Jdot Jbar, without forming C_C."""
-    qd = jbar @ velocity
-    return lambda_c @ (acceleration - jdot @ qd) + (coriolis @ qd) @ jbar
+    qd = mat_vec(jbar, velocity)
+    return mat_vec(lambda_c, acceleration - mat_vec(jdot, qd)) + vec_mat(mat_vec(coriolis, qd), jbar)
 
 
 @njit(Tuple((V, V, V, V))(V, V, V, V, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, f8, f8), cache=True)
@@ -179,11 +294,11 @@ def task_space_terms(
         (M_C = (J M^-1 J^T)^-1 (6, 6), Jbar = M^-1 J^T M_C (n, 6), twist J q_dot (6,),
         f_ext = Jbar^T tau_ext + noise (6,)).
     """
-    jminv = jacobian @ minv
-    lambda_c = np.ascontiguousarray(np.linalg.inv(jminv @ jacobian.T))
-    jbar = jminv.T @ lambda_c
-    twist = jacobian @ dq
-    wrench = tau_ext @ jbar + wrench_noise
+    jminv = mat_mat(jacobian, minv)
+    lambda_c = spd_inverse(mat_mat_t(jminv, jacobian))  # J M^-1 J^T is symmetric positive definite
+    jbar = mat_t_mat(jminv, lambda_c)
+    twist = mat_vec(jacobian, dq)
+    wrench = vec_mat(tau_ext, jbar) + wrench_noise
     return lambda_c, jbar, twist, wrench
 
 
@@ -320,7 +435,7 @@ def interpolated_pose(
     Position p0 + s delta, orientation exp(s phi) R0; velocity ds (delta, phi); acceleration dds (delta, phi).
     """
     position = start_position + s * delta
-    rotation = axis_angle_matrix(s * rotvec) @ start_rotation
+    rotation = mat_mat(axis_angle_matrix(s * rotvec), start_rotation)
     velocity = np.empty(6)
     acceleration = np.empty(6)
     for i in range(3):

@@ -1,0 +1,50 @@
+"""The written-out dense products of the compiled step (blendctl.control.kernels) against numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from blendctl.control import kernels
+
+
+@pytest.mark.parametrize(("m", "k", "n"), [(3, 3, 3), (6, 7, 7), (6, 7, 6), (7, 6, 6)])
+def test_products_equal_numpys(m: int, k: int, n: int) -> None:
+    rng = np.random.default_rng(m * 100 + k * 10 + n)
+    a, b, bt = rng.normal(size=(m, k)), rng.normal(size=(k, n)), rng.normal(size=(n, k))
+    at, x, y = rng.normal(size=(k, m)), rng.normal(size=k), rng.normal(size=m)
+    np.testing.assert_allclose(kernels.mat_mat(a, b), a @ b, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(kernels.mat_mat_t(a, bt), a @ bt.T, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(
+        kernels.mat_t_mat(at, np.ascontiguousarray(at)), at.T @ at, rtol=1e-13, atol=1e-13
+    )
+    np.testing.assert_allclose(kernels.mat_vec(a, x), a @ x, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(kernels.vec_mat(y, a), y @ a, rtol=1e-13, atol=1e-13)
+
+
+def test_spd_inverse_is_the_inverse_and_nan_when_not_positive_definite() -> None:
+    rng = np.random.default_rng(3)
+    for n in (1, 3, 6):
+        a = rng.normal(size=(n, n))
+        spd = a @ a.T + 0.1 * np.eye(n)
+        inv = kernels.spd_inverse(spd)
+        np.testing.assert_allclose(inv @ spd, np.eye(n), atol=1e-10)
+        np.testing.assert_allclose(inv, np.linalg.inv(spd), rtol=1e-9, atol=1e-12)
+        np.testing.assert_array_equal(inv, inv.T)  # the product L^-T L^-1 is built symmetric
+    indefinite = np.diag([1.0, -1.0, 1.0])
+    assert np.isnan(kernels.spd_inverse(indefinite)).any()
+
+
+def test_task_space_terms_are_those_of_1() -> None:
+    """M_C = (J M^-1 J^T)^-1, Jbar = M^-1 J^T M_C, twist J q_dot, f_ext Jbar^T tau_ext + noise."""
+    rng = np.random.default_rng(5)
+    jac = rng.normal(size=(6, 7))
+    a = rng.normal(size=(7, 7))
+    minv = np.linalg.inv(a @ a.T + 7.0 * np.eye(7))
+    dq, tau, noise = rng.normal(size=7), rng.normal(size=7), rng.normal(size=6)
+    lam, jbar, twist, wrench = kernels.task_space_terms(jac, minv, dq, tau, noise)
+    want = np.linalg.inv(jac @ minv @ jac.T)
+    np.testing.assert_allclose(lam, want, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(jbar, minv @ jac.T @ want, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(twist, jac @ dq, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(wrench, jbar.T @ tau + noise, rtol=1e-12, atol=1e-12)
