@@ -40,10 +40,11 @@ import numpy as np
 
 from blendctl import code_version, provenance
 from blendctl import recipe as rc
+from blendctl.control import kernels
 from blendctl.control.poses import orientation_error, quat_to_matrix
 from blendctl.control.pqm import ROT_TOOL_DOWN, pqm_vector
-from blendctl.control.tank import controller_power, tank_step, valve
-from blendctl.control.ufic import Reference, joint_torques
+from blendctl.control.tank import tank_step, valve
+from blendctl.control.ufic import Reference
 from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
 from blendctl.foxglove import FoxgloveViews
 from blendctl.referee import Referee, RunEnded
@@ -282,15 +283,15 @@ class _Tank:
         self.energy_j = self.min_j = cfg.initial_j
         self.valve = valve(self.energy_j)  # (26); from here on the valve comes with each tank step
 
-    def gate(self, wrench: F64) -> F64:
-        """rho f'_ctrl of (27) (6,); an empty tank stops the run (the valve is closed).
+    def open_valve(self) -> float:
+        """rho of (26) for this step's wrench (27); an empty tank stops the run (the valve is closed).
 
         Raises:
             RunEnded: The tank is empty.
         """
         if self.valve == 0.0:
             raise RunEnded(False, "tank_empty", "energy tank empty: valve closed, safety stop")
-        return self.valve * wrench
+        return self.valve
 
     def charge(self, power_w: float, dt_s: float) -> None:
         """One tank step (25)-(26) with the power of the torques applied [W]."""
@@ -411,19 +412,32 @@ class _Trial:
             meta[key] = value
         return meta
 
-    def torques(self, state: RobotState, wrench_applied: F64) -> F64:
-        """tau of (6): J^T of the gated wrench, gravity, null-space posture, clipped (7,) [Nm].
+    def actuate(self, state: RobotState, wrench: F64, rho: float) -> tuple[F64, F64, float]:
+        """The valve-gated wrench rho f'_ctrl of (27), tau of (6) from it (J^T, gravity, null-space
+        posture, clipped) [Nm] and the power q_dot^T (tau - g) it injects [W], in one compiled call
+        (:func:`~blendctl.control.kernels.actuation`).
 
         Raises:
-            RunEnded: The torques are not finite (a controller fault).
+            RunEnded: The torques are not finite (a controller fault): the power is then NaN, as
+                q_dot and g are finite (the PQM guard ran) and the clipping leaves no infinity.
         """
         sim = self.recipe.simulation
-        tau = joint_torques(
-            state, wrench_applied, self.q_posture, sim.nullspace_stiffness_nm_rad, TORQUE_LIMITS
+        wrench_applied, tau, power = kernels.actuation(
+            wrench,
+            rho,
+            state.jacobian,
+            state.jbar,
+            state.gravity_torque,
+            state.q,
+            state.dq,
+            state.mass_matrix,
+            self.q_posture,
+            sim.nullspace_stiffness_nm_rad,
+            TORQUE_LIMITS,
         )
-        if not math.isfinite(np.add.reduce(tau)):
+        if not math.isfinite(power):
             raise RunEnded(False, "controller_fault", "NaN in the commanded torques")
-        return tau
+        return wrench_applied, tau, power
 
     def step_physics(self, tau: F64) -> None:
         """Apply ``tau`` (7,) [Nm] and advance MuJoCo one step."""
@@ -556,10 +570,9 @@ def run_trial(
                 if cmd.events:
                     _log_events(log, referee, t, cmd.events)
                 # --- torques (6) of the valve-gated wrench (27); the tank (25)-(26) -----------
-                rho = tank.valve
-                wrench_applied = tank.gate(cmd.wrench)
-                tau = trial.torques(state, wrench_applied)
-                tank.charge(controller_power(state.dq, tau, state.gravity_torque), dt)
+                rho = tank.open_valve()
+                wrench_applied, tau, power = trial.actuate(state, cmd.wrench, rho)
+                tank.charge(power, dt)
                 # --- log (float32) and MuJoCo step --------------------------------------------
                 rec = _record(
                     pqm, cmd, state, wrench_applied, tau, trial.truth.wrench_true, policy, tank, rho

@@ -31,7 +31,11 @@ latency from window to answer and the loop's waits for it, apart; and the garbag
 that ran in the loop (count, longest). The step's compute is split into the controller proper,
 the simulation side (ground truth, referee, disturbances: what a real robot does not run) and
 logging (MCAP writer, Foxglove topics: what a real cell hands to a logger thread), each with its
-distribution, and the slowest steps are named with the part that made them slow.
+distribution, and the slowest steps are named with the part that made them slow. Each step's
+wall time is also set against the loop thread's CPU time over it (``time.thread_time``): the
+difference is time the thread was off the CPU (preempted by another process, a kernel thread
+or the host, or waiting for Python's GIL), reported apart (``on_cpu_us``, ``off_cpu_us``) and
+named in a slow step that spent a quarter or more of its time so.
 
 ``--floor`` adds the floor: ``mj_step`` plus pinocchio's terms of (1) on the same scene, per
 step. ``--json FILE`` writes every number printed; ``--table BEFORE.json AFTER.json`` prints the

@@ -118,3 +118,28 @@ def test_nan_in_the_sensors_ends_the_run_as_a_controller_fault(
     assert not result.success and result.reason == "controller_fault" and "NaN" in result.detail
     assert 0.49 < result.duration_s < 0.52
     assert read_run(result.log).events[-1]["reason"] == "controller_fault"
+
+
+def test_nan_in_the_commanded_wrench_ends_the_run_as_a_controller_fault(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from blendctl import executor
+    from blendctl.sequencer import BOSequencer
+
+    calls = [0]
+    original = BOSequencer.step
+
+    def broken(self: BOSequencer, *args: Any) -> Any:
+        calls[0] += 1
+        cmd = original(self, *args)
+        return (
+            cmd._replace(wrench=cmd.wrench * np.nan) if calls[0] > 300 else cmd
+        )  # a controller bug at 0.3 s
+
+    monkeypatch.setattr(BOSequencer, "step", broken)
+    recipe = load_recipe(recipes_dir() / "touch.yaml")
+    text = (recipes_dir() / "touch.yaml").read_text(encoding="utf-8")
+    result = executor.run_trial(recipe, text, "A", "oracle", 1, tmp_path / "nan.mcap")
+    assert not result.success and result.reason == "controller_fault"
+    assert "commanded torques" in result.detail and 0.29 < result.duration_s < 0.31
+    assert read_run(result.log).events[-1]["reason"] == "controller_fault"

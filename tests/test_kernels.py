@@ -48,3 +48,22 @@ def test_task_space_terms_are_those_of_1() -> None:
     np.testing.assert_allclose(jbar, minv @ jac.T @ want, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(twist, jac @ dq, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(wrench, jbar.T @ tau + noise, rtol=1e-12, atol=1e-12)
+
+
+def test_actuation_is_the_gated_wrench_its_torques_and_their_power() -> None:
+    rng = np.random.default_rng(9)
+    jac, jbar = rng.normal(size=(6, 7)), rng.normal(size=(7, 6))
+    a = rng.normal(size=(7, 7))
+    mass = a @ a.T + 7.0 * np.eye(7)
+    g, q, dq, q0 = (rng.normal(size=7) for _ in range(4))
+    wrench, limits = rng.normal(size=6) * 5.0, np.full(7, 3.0)
+    for rho in (1.0, 0.0):
+        applied, tau, power = kernels.actuation(wrench, rho, jac, jbar, g, q, dq, mass, q0, 20.0, limits)
+        np.testing.assert_array_equal(applied, rho * wrench)
+        np.testing.assert_array_equal(
+            tau, kernels.joint_torques(jac, jbar, g, applied, q, dq, mass, q0, 20.0, limits)
+        )
+        assert power == pytest.approx(float(dq @ (tau - g)), rel=1e-12)
+        assert power == kernels.controller_power(dq, tau, g)
+    nan = kernels.actuation(wrench * np.nan, 1.0, jac, jbar, g, q, dq, mass, q0, 20.0, limits)
+    assert np.isnan(nan[1]).all() and np.isnan(nan[2])

@@ -284,6 +284,52 @@ def joint_torques(
     return tau
 
 
+@njit(f8(V, V, V), cache=True)
+def controller_power(dq: F64, tau: F64, gravity_torque: F64) -> float:  # pragma: no cover - compiled
+    """q_dot^T (tau - g) [W] (:func:`blendctl.control.tank.controller_power` says why)."""
+    acc = 0.0
+    for j in range(dq.shape[0]):
+        acc += dq[j] * (tau[j] - gravity_torque[j])
+    return acc
+
+
+@njit(Tuple((V, V, f8))(V, f8, M, M, V, V, V, M, V, f8, V), cache=True)
+def actuation(
+    wrench_cmd: F64,
+    rho: float,
+    jacobian: F64,
+    jbar: F64,
+    gravity_torque: F64,
+    q: F64,
+    dq: F64,
+    mass_matrix: F64,
+    posture_q: F64,
+    posture_stiffness: float,
+    torque_limits: F64,
+) -> tuple[F64, F64, float]:  # pragma: no cover - compiled
+    """The step's actuation in one call: rho f'_ctrl of (27), tau of (6) from it
+    (:func:`joint_torques`), and the power q_dot^T (tau - g) that charges the tank of (25)
+    (:func:`controller_power`; NaN when a torque is NaN).
+
+    Returns:
+        (rho f'_ctrl (6,), tau (n,), power [W]).
+    """
+    wrench = rho * wrench_cmd
+    tau = joint_torques(
+        jacobian,
+        jbar,
+        gravity_torque,
+        wrench,
+        q,
+        dq,
+        mass_matrix,
+        posture_q,
+        posture_stiffness,
+        torque_limits,
+    )
+    return wrench, tau, controller_power(dq, tau, gravity_torque)
+
+
 @njit(Tuple((M, M, V, V))(M, M, V, V, V), cache=True)
 def task_space_terms(
     jacobian: F64, minv: F64, dq: F64, tau_ext: F64, wrench_noise: F64

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from blendctl.control import kernels
 from blendctl.state import F64
 
 
@@ -33,7 +34,7 @@ def controller_power(dq: F64, tau_applied: F64, gravity_torque: F64) -> float:
     x_dot^T f' of (25) (x_dot = J q_dot) plus the null-space posture term's power, and it stays
     exact when the torque limits clip tau. Gravity compensation is not the controller's work.
     """
-    return float(dq @ (tau_applied - gravity_torque))
+    return kernels.controller_power(dq, tau_applied, gravity_torque)
 
 
 def tank_step(energy_j: float, power_w: float, dt_s: float, cap_j: float | None) -> TankState:
