@@ -14,12 +14,10 @@ def test_products_equal_numpys(m: int, k: int, n: int) -> None:
     a, b, bt = rng.normal(size=(m, k)), rng.normal(size=(k, n)), rng.normal(size=(n, k))
     at, x, y = rng.normal(size=(k, m)), rng.normal(size=k), rng.normal(size=m)
     np.testing.assert_allclose(kernels.mat_mat(a, b), a @ b, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(kernels.mat_mat_t(a, bt), a @ bt.T, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(
-        kernels.mat_t_mat(at, np.ascontiguousarray(at)), at.T @ at, rtol=1e-13, atol=1e-13
-    )
+    np.testing.assert_allclose(kernels.mat_mat(a, bt.T), a @ bt.T, rtol=1e-13, atol=1e-13)  # views
+    np.testing.assert_allclose(kernels.mat_mat(at.T, at), at.T @ at, rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(kernels.mat_vec(a, x), a @ x, rtol=1e-13, atol=1e-13)
-    np.testing.assert_allclose(kernels.vec_mat(y, a), y @ a, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(kernels.mat_vec(a.T, y), y @ a, rtol=1e-13, atol=1e-13)
 
 
 def test_spd_inverse_is_the_inverse_and_nan_when_not_positive_definite() -> None:

@@ -22,6 +22,7 @@ from blendctl.state import F64
 # of the wrong type fails loudly instead of silently compiling a second specialisation.
 V = types.float64[::1]  # contiguous float64 vector
 M = types.float64[:, ::1]  # C-contiguous float64 matrix (what pinocchio and numpy produce)
+A2 = types.float64[:, :]  # any float64 matrix, transposed views included
 f8 = types.float64
 b1 = types.boolean
 Tuple = types.Tuple
@@ -36,9 +37,9 @@ Tuple = types.Tuple
 # CPU, where OpenBLAS picks its kernels per CPU model.
 
 
-@njit(M(M, M), cache=True)
+@njit(M(A2, A2), cache=True)
 def mat_mat(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
-    """a @ b (m, n) of a (m, k) and b (k, n)."""
+    """a @ b (m, n) of a (m, k) and b (k, n), either of them possibly a transposed view."""
     m, k, n = a.shape[0], a.shape[1], b.shape[1]
     out = np.empty((m, n))
     for i in range(m):
@@ -50,37 +51,9 @@ def mat_mat(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
     return out
 
 
-@njit(M(M, M), cache=True)
-def mat_mat_t(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
-    """a @ b.T (m, n) of a (m, k) and b (n, k)."""
-    m, k, n = a.shape[0], a.shape[1], b.shape[0]
-    out = np.empty((m, n))
-    for i in range(m):
-        for j in range(n):
-            acc = 0.0
-            for r in range(k):
-                acc += a[i, r] * b[j, r]
-            out[i, j] = acc
-    return out
-
-
-@njit(M(M, M), cache=True)
-def mat_t_mat(a: F64, b: F64) -> F64:  # pragma: no cover - compiled
-    """a.T @ b (m, n) of a (k, m) and b (k, n)."""
-    k, m, n = a.shape[0], a.shape[1], b.shape[1]
-    out = np.empty((m, n))
-    for i in range(m):
-        for j in range(n):
-            acc = 0.0
-            for r in range(k):
-                acc += a[r, i] * b[r, j]
-            out[i, j] = acc
-    return out
-
-
-@njit(V(M, V), cache=True)
+@njit(V(A2, V), cache=True)
 def mat_vec(a: F64, x: F64) -> F64:  # pragma: no cover - compiled
-    """a @ x (m,) of a (m, k) and x (k,)."""
+    """a @ x (m,) of a (m, k) and x (k,); x @ b is ``mat_vec(b.T, x)``."""
     m, k = a.shape
     out = np.empty(m)
     for i in range(m):
@@ -88,19 +61,6 @@ def mat_vec(a: F64, x: F64) -> F64:  # pragma: no cover - compiled
         for r in range(k):
             acc += a[i, r] * x[r]
         out[i] = acc
-    return out
-
-
-@njit(V(V, M), cache=True)
-def vec_mat(x: F64, a: F64) -> F64:  # pragma: no cover - compiled
-    """x @ a = a.T @ x (n,) of x (k,) and a (k, n)."""
-    k, n = a.shape
-    out = np.empty(n)
-    for j in range(n):
-        acc = 0.0
-        for r in range(k):
-            acc += x[r] * a[r, j]
-        out[j] = acc
     return out
 
 
@@ -188,7 +148,7 @@ def feedforward_wrench(
 ) -> F64:  # pragma: no cover - compiled
     """M_C x_ddot_d + C_C x_dot_d with C_C = Jbar^T C Jbar - M_C Jdot Jbar, without forming C_C."""
     qd = mat_vec(jbar, velocity)
-    return mat_vec(lambda_c, acceleration - mat_vec(jdot, qd)) + vec_mat(mat_vec(coriolis, qd), jbar)
+    return mat_vec(lambda_c, acceleration - mat_vec(jdot, qd)) + mat_vec(jbar.T, mat_vec(coriolis, qd))
 
 
 @njit(Tuple((V, V, V, V))(V, V, V, V, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, f8, f8), cache=True)
@@ -341,10 +301,10 @@ def task_space_terms(
         f_ext = Jbar^T tau_ext + noise (6,)).
     """
     jminv = mat_mat(jacobian, minv)
-    lambda_c = spd_inverse(mat_mat_t(jminv, jacobian))  # J M^-1 J^T is symmetric positive definite
-    jbar = mat_t_mat(jminv, lambda_c)
+    lambda_c = spd_inverse(mat_mat(jminv, jacobian.T))  # J M^-1 J^T is symmetric positive definite
+    jbar = mat_mat(jminv.T, lambda_c)
     twist = mat_vec(jacobian, dq)
-    wrench = vec_mat(tau_ext, jbar) + wrench_noise
+    wrench = mat_vec(jbar.T, tau_ext) + wrench_noise
     return lambda_c, jbar, twist, wrench
 
 
