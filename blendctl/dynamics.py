@@ -20,8 +20,11 @@ import numpy as np
 import pinocchio as pin
 
 from blendctl.control import kernels
+from blendctl.control.pqm import GRAVITY_UP_M_S2
 from blendctl.sim.robot import TIP_FRAME
 from blendctl.state import F64, RobotState
+
+_GRAVITY_UP_M_S2 = float(GRAVITY_UP_M_S2[2])  # g of (9)
 
 
 class PandaDynamics:
@@ -69,19 +72,28 @@ class PandaDynamics:
         observer: MomentumObserver,
         wrench_noise: F64,
         wrench_bias: F64,
-    ) -> RobotState:
-        """Assemble the :class:`RobotState` of (1) from :meth:`compute`'s terms.
+        goal_position: F64,
+        tool_mass_kg: float,
+    ) -> tuple[RobotState, F64, bool]:
+        """Assemble the :class:`RobotState` of (1) from :meth:`compute`'s terms, and its PQMs.
 
         One compiled call (:func:`~blendctl.control.kernels.sensed_task_space`) advances the
-        observer with ``tau_measured`` and maps its tau_ext to the tool tip.
+        observer with ``tau_measured``, maps its tau_ext to the tool tip and computes s_t of
+        (7)-(9) from the result (as :func:`~blendctl.control.pqm.pqm_vector` does).
 
         Args:
             observer: The momentum observer of this run; advanced by one step.
             wrench_noise: Sensor noise added to f_ext = Jbar^T tau_ext (6,) [N, Nm].
             wrench_bias: Tare bias subtracted from f_ext (6,) [N, Nm] (:class:`ForceTare`).
+            goal_position: Believed execution position x_goal (3,) [m] of x~_dist in (7).
+            tool_mass_kg: m_t of (8)-(9) [kg].
+
+        Returns:
+            (the snapshot, s_t (32,), whether every element of s_t is finite). Pose, twist,
+            f_ext and tau_j all derive from q and q_dot, so a NaN anywhere in them shows there.
         """
         mass, minv, cor, grav, jac, jdot, placement = terms
-        position, rotation, lambda_c, jbar, twist, wrench_ext = kernels.sensed_task_space(
+        position, rotation, lambda_c, jbar, twist, wrench_ext, pqm, finite = kernels.sensed_task_space(
             placement,
             mass,
             minv,
@@ -98,8 +110,11 @@ class PandaDynamics:
             observer.gain,
             observer.dt,
             observer.advance(),
+            goal_position,
+            tool_mass_kg,
+            _GRAVITY_UP_M_S2,
         )
-        return RobotState(
+        state = RobotState(
             t_s=t_s,
             q=q,
             dq=dq,
@@ -116,6 +131,7 @@ class PandaDynamics:
             gravity_torque=grav,
             wrench_ext=wrench_ext,
         )
+        return state, pqm, finite
 
 
 class MomentumObserver:

@@ -42,7 +42,7 @@ from blendctl import code_version, provenance
 from blendctl import recipe as rc
 from blendctl.control import kernels
 from blendctl.control.poses import orientation_error, quat_to_matrix
-from blendctl.control.pqm import ROT_TOOL_DOWN, pqm_vector
+from blendctl.control.pqm import ROT_TOOL_DOWN
 from blendctl.control.tank import tank_step, valve
 from blendctl.control.ufic import Reference
 from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
@@ -252,27 +252,46 @@ class Proprioception:
     """What a real Panda senses each step: noisy encoders and torque sensors, and f_ext from them.
 
     f_ext is the momentum observer's estimate mapped to the tool tip, plus the wrench sensor
-    noise, minus the tare bias (:class:`~blendctl.dynamics.ForceTare`).
+    noise, minus the tare bias (:class:`~blendctl.dynamics.ForceTare`). The PQMs of (7)-(9),
+    the detector's input, come from the same compiled call.
+
+    Args:
+        goal_position, tool_mass_kg: x_goal (3,) [m] and m_t [kg] of the PQMs (the believed
+            execution position and the nominal tool).
     """
 
-    def __init__(self, sim: rc.Simulation, dyn: PandaDynamics, seed: int) -> None:
+    def __init__(
+        self, sim: rc.Simulation, dyn: PandaDynamics, seed: int, goal_position: F64, tool_mass_kg: float
+    ) -> None:
         self.dyn = dyn
         self.noise = SensorNoise(sim.noise, np.random.default_rng([seed, 1]))
         self.observer = MomentumObserver(sim.observer_gain_1_s, sim.dt_s)
         self.tare = ForceTare(sim.tare_window_s)
+        self.goal_position = goal_position
+        self.tool_mass_kg = tool_mass_kg
 
-    def sense(self, t_s: float, data: mujoco.MjData, tau_applied: F64) -> RobotState:
-        """The robot's snapshot at ``t_s``; ``tau_applied`` is the torque of the last step (7,) [Nm]."""
+    def sense(self, t_s: float, data: mujoco.MjData, tau_applied: F64) -> tuple[RobotState, F64, bool]:
+        """The robot's snapshot at ``t_s``, its PQMs s_t (32,) and whether they are all finite;
+        ``tau_applied`` is the torque of the last step (7,) [Nm]."""
         noise_q, noise_dq, noise_tau, wrench_noise = self.noise.next()
         q = data.qpos[:7] + noise_q
         dq = data.qvel[:7] + noise_dq
         tau_measured = tau_applied + noise_tau
         terms = self.dyn.compute(q, dq)  # pinocchio terms of (1), nominal tool
-        state = self.dyn.snapshot(
-            t_s, q, dq, tau_measured, terms, self.observer, wrench_noise, self.tare.bias
+        state, pqm, finite = self.dyn.snapshot(
+            t_s,
+            q,
+            dq,
+            tau_measured,
+            terms,
+            self.observer,
+            wrench_noise,
+            self.tare.bias,
+            self.goal_position,
+            self.tool_mass_kg,
         )
         self.tare.update(t_s, state.wrench_ext)
-        return state
+        return state, pqm, finite
 
 
 class _Tank:
@@ -318,8 +337,6 @@ class _Trial:
     sensors: Proprioception
     sequencer: BOSequencer
     disturber: Disturber
-    goal_position: F64
-    tool_mass_kg: float
     q_posture: F64
     n_steps: int
 
@@ -375,11 +392,9 @@ class _Trial:
             truth=truth,
             referee=referee,
             policy=policy,
-            sensors=Proprioception(sim, dyn, seed),
+            sensors=Proprioception(sim, dyn, seed, goal_position, tool_model.mass_kg),
             sequencer=sequencer,
             disturber=disturber,
-            goal_position=goal_position,
-            tool_mass_kg=tool_model.mass_kg,
             q_posture=q_posture,
             n_steps=math.ceil((longest_s + sim.post_roll_s) / sim.dt_s) + 1,
         )
@@ -551,16 +566,16 @@ def run_trial(
                 if interrupt.requested:
                     raise KeyboardInterrupt
                 t = k * dt
-                # --- sense: proprioception only (encoders, torque sensors, observer f_ext) ----
-                state = trial.sensors.sense(t, trial.world.data, tau_applied)
+                # --- sense: proprioception only (encoders, torque sensors, observer f_ext), and
+                #     from it the PQMs (7)-(9), the detector's input history ----------------------
+                state, pqm, finite = trial.sensors.sense(t, trial.world.data, tau_applied)
                 # --- ground truth: for the referee and the oracle only -----------------------
                 trial.truth.update()
                 for idx in referee.new_true_ends(seq.active, t):  # the log keeps the truth too
                     log.event(t, EventKind.TRUE_END, index=idx, bo=seq.slots[idx].bo.label)
                 referee.check(t)
-                # --- PQMs (7)-(9): the detector's input history -------------------------------
-                pqm = pqm_vector(state, trial.goal_position, trial.tool_mass_kg)
-                if not math.isfinite(np.add.reduce(pqm)):  # pose, twist, f_ext and tau_j derive from q, q_dot
+                # --- the PQMs to the detector; pose, twist, f_ext and tau_j derive from q, q_dot --
+                if not finite:
                     raise RunEnded(False, "controller_fault", "NaN in the robot state")
                 policy.observe(pqm)
                 # --- sequencer: switching (10)-(13), blending (14)-(20), UFIC (3)-(5) --------

@@ -27,7 +27,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
 from blendctl.control.bos import BOContext, reference
-from blendctl.control.ufic import Reference, UficGains, ufic
+from blendctl.control.ufic import Reference, UficGains, ufic, ufic_into
 from blendctl.referee import RunEnded
 from blendctl.runlog import Event
 from blendctl.state import F64, RobotState
@@ -96,7 +96,9 @@ class Slot:
     """When the BO began (became current, or the target of a blend) [s]; -1 before."""
     ctx: BOContext | None = None
     force_integral: F64 = field(default_factory=lambda: np.zeros(6))
-    """Integral of the force error of (5) (6,) [N s, Nm s]."""
+    """Integral of the force error of (5) (6,) [N s, Nm s]; advanced in place every step."""
+    parts: F64 = field(default_factory=lambda: np.zeros((3, 6)))
+    """f_ctrl, f_imp and f_frc of (3)-(5) at the last step (3, 6); overwritten every step."""
 
     def start(self, t_s: float, ctx: BOContext) -> None:
         """The BO begins (becomes current, or the target of a blend), afresh after a recovery."""
@@ -104,12 +106,14 @@ class Slot:
         self.force_integral = np.zeros(6)
 
     def control(self, t_s: float, state: RobotState, dt_s: float) -> tuple[F64, Reference]:
-        """This BO's UFIC wrench f_ctrl,BO of (3) at ``t_s`` and the reference it tracks."""
+        """This BO's UFIC wrench f_ctrl,BO of (3) at ``t_s`` and the reference it tracks.
+
+        The wrench is a row of :attr:`parts`, valid until the next call: copy it to keep it.
+        """
         assert self.ctx is not None  # invariant: start() ran first
         ref = reference(self.bo, t_s - self.start_t, self.ctx)
-        out = ufic(state, ref, self.gains, self.force_integral, dt_s)
-        self.force_integral = out.force_integral
-        return out.wrench, ref
+        ufic_into(state, ref, self.gains, self.force_integral, dt_s, self.parts)
+        return self.parts[0], ref
 
 
 class Hold:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from blendctl.control.bos import smoothstep
+from blendctl.control.pqm import pqm_vector
 from blendctl.control.ufic import Reference, UficGains, joint_torques, ufic
 from blendctl.dynamics import MomentumObserver, PandaDynamics
 from blendctl.sim.fixtures.base import FixturePose
@@ -50,7 +51,12 @@ def test_cartesian_terms_are_consistent(world_and_dyn) -> None:
     dq = np.linspace(-0.3, 0.3, 7)
     terms = dyn.compute(q, dq)
     observer = MomentumObserver(200.0, 0.001)  # its first step: tau_ext = 0
-    state = dyn.snapshot(0.0, q, dq, np.zeros(7), terms, observer, np.zeros(6), np.zeros(6))
+    goal = np.array([0.5, 0.0, 0.1])
+    state, pqm, finite = dyn.snapshot(
+        0.0, q, dq, np.zeros(7), terms, observer, np.zeros(6), np.zeros(6), goal, 0.2
+    )
+    # the PQMs of the same call are those of the snapshot, bit for bit
+    assert finite and np.array_equal(pqm, pqm_vector(state, goal, 0.2))
     mass, minv, _cor, grav, jac, jdot, _ = terms
     assert np.allclose(minv @ mass, np.eye(7), atol=1e-9)
     assert np.allclose(state.lambda_c, np.linalg.inv(jac @ np.linalg.inv(mass) @ jac.T), atol=1e-9)
@@ -93,7 +99,9 @@ def _press(world, dyn, force_n: float, noise_n: float, seconds: float, force_gai
         q, dq = data.qpos[:7].copy(), data.qvel[:7].copy()
         terms = dyn.compute(q, dq)
         noise = np.concatenate((rng.normal(0, noise_n, 3), np.zeros(3)))
-        state = dyn.snapshot(t, q, dq, tau_applied, terms, observer, noise, np.zeros(6))
+        state, _, _ = dyn.snapshot(
+            t, q, dq, tau_applied, terms, observer, noise, np.zeros(6), np.zeros(3), 0.2
+        )
         if start is None:
             start = (state.position.copy(), state.rotation.copy())
         wrench_d = np.array([0.0, 0.0, -force_n * smoothstep(t, 0.5), 0.0, 0.0, 0.0])

@@ -153,12 +153,9 @@ def feedforward_wrench(
     return mat_vec(lambda_c, acceleration - mat_vec(jdot, qd)) + mat_vec(jbar.T, mat_vec(coriolis, qd))
 
 
-@njit(Tuple((V, V, V, V))(V, V, V, V, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, f8, f8), cache=True)
+@njit(types.void(M, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, f8, f8, M), cache=True)
 def ufic_wrench(
-    stiffness: F64,
-    damping_fixed: F64,
-    critical_factor: F64,
-    min_damping: F64,
+    gain_table: F64,
     lambda_c: F64,
     jbar: F64,
     coriolis: F64,
@@ -177,11 +174,14 @@ def ufic_wrench(
     force_i: float,
     integral_bound: float,
     dt_s: float,
-) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
-    """f_ctrl (3) = f_imp (4) + f_frc (5), per axis; returns (f_ctrl, f_imp, f_frc, new integral).
+    out: F64,
+) -> None:  # pragma: no cover - compiled
+    """f_ctrl (3) = f_imp (4) + f_frc (5), per axis, into the rows of ``out`` (3, 6): f_ctrl, f_imp,
+    f_frc; ``integral`` (6,) is advanced in place. Nothing is allocated for the caller.
 
-    D_ii is ``damping_fixed`` where that is >= 0, else 2 zeta sqrt(M_C,ii K_ii) (critical,
-    ``critical_factor`` = 2 zeta sqrt(K_ii)), floored by ``min_damping``. The feed-forward
+    ``gain_table`` (4, 6) holds K_C, the explicit D_C, 2 zeta sqrt(K_C) and the D_C floor
+    (:attr:`~blendctl.control.ufic.UficGains.table`). D_ii is the explicit one where that is
+    >= 0, else 2 zeta sqrt(M_C,ii K_ii) (critical), floored. The feed-forward
     M_C x_ddot_d + C_C x_dot_d is added for moving references; the force error is f_d - (-f_ext).
     """
     rot_err = relative_rotation_vector(ref_rotation, rotation)
@@ -193,19 +193,19 @@ def ufic_wrench(
         if moving
         else np.zeros(6)
     )
-    f_imp = np.empty(6)
-    f_frc = np.empty(6)
-    new_integral = np.empty(6)
     for i in range(6):
         x_err = ref_position[i] - position[i] if i < 3 else rot_err[i - 3]
-        d = damping_fixed[i] if damping_fixed[i] >= 0.0 else critical_factor[i] * math.sqrt(lambda_c[i, i])
-        d = max(d, min_damping[i])
-        f_imp[i] = stiffness[i] * x_err + d * (ref_velocity[i] - twist[i]) + feedforward[i]
+        fixed = gain_table[1, i]
+        d = fixed if fixed >= 0.0 else gain_table[2, i] * math.sqrt(lambda_c[i, i])
+        d = max(d, gain_table[3, i])
+        f_imp = gain_table[0, i] * x_err + d * (ref_velocity[i] - twist[i]) + feedforward[i]
         err = wrench_desired[i] + wrench_ext[i]
         acc = min(integral_bound, max(-integral_bound, integral[i] + err * dt_s))
-        new_integral[i] = acc
-        f_frc[i] = wrench_desired[i] + force_p * err + force_i * acc
-    return f_imp + f_frc, f_imp, f_frc, new_integral
+        integral[i] = acc
+        f_frc = wrench_desired[i] + force_p * err + force_i * acc
+        out[0, i] = f_imp + f_frc
+        out[1, i] = f_imp
+        out[2, i] = f_frc
 
 
 @njit(V(M, M, V, V, V, V, M, V, f8, V), cache=True)
@@ -345,43 +345,6 @@ def momentum_observer_step(
     return residual
 
 
-@njit(
-    Tuple((V, M, M, M, V, V))(M, M, M, M, V, M, V, V, V, V, V, V, V, f8, f8, b1),
-    cache=True,
-)
-def sensed_task_space(
-    placement: F64,
-    mass: F64,
-    minv: F64,
-    cor: F64,
-    grav: F64,
-    jacobian: F64,
-    dq: F64,
-    tau_measured: F64,
-    wrench_noise: F64,
-    wrench_bias: F64,
-    p0: F64,
-    integral: F64,
-    previous_terms: F64,
-    gain: float,
-    dt_s: float,
-    first: bool,
-) -> tuple[F64, F64, F64, F64, F64, F64]:  # pragma: no cover - compiled
-    """One step of the observer and the task-space terms of (1) in one call.
-
-    :func:`momentum_observer_step` (its state updated in place) gives tau_ext; then
-    :func:`task_space_terms` with the f_ext noise minus the tare bias.
-
-    Returns:
-        (tip position (3,), tip orientation (3, 3), M_C (6, 6), Jbar (n, 6), twist (6,), f_ext (6,)).
-    """
-    tau_ext = momentum_observer_step(
-        mass, cor, grav, dq, tau_measured, p0, integral, previous_terms, gain, dt_s, first
-    )
-    lambda_c, jbar, twist, wrench = task_space_terms(jacobian, minv, dq, tau_ext, wrench_noise - wrench_bias)
-    return placement[:3, 3].copy(), placement[:3, :3].copy(), lambda_c, jbar, twist, wrench
-
-
 @njit(V(V, M, V, V, V, V, f8, f8), cache=True)
 def pqm_vector(
     position: F64,
@@ -416,6 +379,53 @@ def pqm_vector(
     s[30] = tool_mass_kg * g * dz
     s[31] = tool_mass_kg * g * vz
     return s
+
+
+@njit(
+    Tuple((V, M, M, M, V, V, V, b1))(M, M, M, M, V, M, V, V, V, V, V, V, V, f8, f8, b1, V, f8, f8),
+    cache=True,
+)
+def sensed_task_space(
+    placement: F64,
+    mass: F64,
+    minv: F64,
+    cor: F64,
+    grav: F64,
+    jacobian: F64,
+    dq: F64,
+    tau_measured: F64,
+    wrench_noise: F64,
+    wrench_bias: F64,
+    p0: F64,
+    integral: F64,
+    previous_terms: F64,
+    gain: float,
+    dt_s: float,
+    first: bool,
+    goal: F64,
+    tool_mass_kg: float,
+    g: float,
+) -> tuple[F64, F64, F64, F64, F64, F64, F64, bool]:  # pragma: no cover - compiled
+    """One step of the observer, the task-space terms of (1) and the PQMs of (7)-(9) in one call.
+
+    :func:`momentum_observer_step` (its state updated in place) gives tau_ext; then
+    :func:`task_space_terms` with the f_ext noise minus the tare bias; then :func:`pqm_vector`
+    of the result with ``tau_measured`` as tau_j.
+
+    Returns:
+        (tip position (3,), tip orientation (3, 3), M_C (6, 6), Jbar (n, 6), twist (6,), f_ext (6,),
+        s_t (32,), whether every element of s_t is finite).
+    """
+    tau_ext = momentum_observer_step(
+        mass, cor, grav, dq, tau_measured, p0, integral, previous_terms, gain, dt_s, first
+    )
+    lambda_c, jbar, twist, wrench = task_space_terms(jacobian, minv, dq, tau_ext, wrench_noise - wrench_bias)
+    position, rotation = placement[:3, 3].copy(), placement[:3, :3].copy()
+    pqm = pqm_vector(position, rotation, twist, wrench, tau_measured, goal, tool_mass_kg, g)
+    finite = True
+    for value in pqm:
+        finite = finite and math.isfinite(value)
+    return position, rotation, lambda_c, jbar, twist, wrench, pqm, finite
 
 
 @njit(M(V), cache=True)

@@ -65,12 +65,17 @@ class UficGains:
     integral_bound: float = field(init=False)
     """Bound on |integral| per axis, integral_limit / K_i [N s] (derived; inf when K_i = 0)."""
     damping_fixed: F64 = field(init=False)
-    """Explicit D_C diagonal, or -1 per axis for critical damping (derived, for the kernel)."""
+    """Explicit D_C diagonal, or -1 per axis for critical damping (derived)."""
+    table: F64 = field(init=False)
+    """The rows K_C, ``damping_fixed``, ``critical_factor``, ``min_damping`` (4, 6), one
+    argument of the compiled kernel (derived)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "critical_factor", 2.0 * self.damping_ratio * np.sqrt(self.stiffness))
         fixed = np.full(6, -1.0) if self.damping is None else np.asarray(self.damping, dtype=float)
         object.__setattr__(self, "damping_fixed", fixed)
+        table = np.array([self.stiffness, fixed, self.critical_factor, self.min_damping], dtype=float)
+        object.__setattr__(self, "table", table)
         bound = self.integral_limit / self.force_i if self.force_i > 0 else math.inf
         object.__setattr__(self, "integral_bound", bound)
 
@@ -89,20 +94,28 @@ class UficOutput(NamedTuple):
 
 
 def ufic(state: RobotState, ref: Reference, gains: UficGains, integral: F64, dt_s: float) -> UficOutput:
-    """f_ctrl = f_imp + f_frc of (3)-(5) for one BO.
+    """f_ctrl = f_imp + f_frc of (3)-(5) for one BO, as new arrays (see :func:`ufic_into`).
 
     Args:
         state: Robot snapshot (f_ext is the estimate acting on the robot).
         ref: The BO's reference at this instant.
         gains: K_C, D_C, K_p, K_i.
-        integral: Integral of the force error f~ = f_d - (-f_ext) up to the previous step [N s].
+        integral: Integral of the force error f~ = f_d - (-f_ext) up to the previous step [N s]
+            (left as it is; the output carries the advanced one).
         dt_s: Control period [s].
     """
-    f_ctrl, f_imp, f_frc, integral = kernels.ufic_wrench(
-        gains.stiffness,
-        gains.damping_fixed,
-        gains.critical_factor,
-        gains.min_damping,
+    out, advanced = np.empty((3, 6)), integral.copy()
+    ufic_into(state, ref, gains, advanced, dt_s, out)
+    return UficOutput(out[0], out[1], out[2], advanced)
+
+
+def ufic_into(
+    state: RobotState, ref: Reference, gains: UficGains, integral: F64, dt_s: float, out: F64
+) -> None:
+    """:func:`ufic` without allocating, for the 1 kHz loop: f_ctrl, f_imp and f_frc of (3)-(5)
+    into the rows of ``out`` (3, 6); ``integral`` (6,) [N s] is advanced in place."""
+    kernels.ufic_wrench(
+        gains.table,
         state.lambda_c,
         state.jbar,
         state.coriolis,
@@ -121,8 +134,8 @@ def ufic(state: RobotState, ref: Reference, gains: UficGains, integral: F64, dt_
         gains.force_i,
         gains.integral_bound,
         dt_s,
+        out,
     )
-    return UficOutput(f_ctrl, f_imp, f_frc, integral)
 
 
 def joint_torques(
