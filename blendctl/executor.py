@@ -41,10 +41,9 @@ import numpy as np
 from blendctl import code_version, provenance
 from blendctl import recipe as rc
 from blendctl.control import kernels
-from blendctl.control.poses import orientation_error, quat_to_matrix
+from blendctl.control.poses import quat_to_matrix
 from blendctl.control.pqm import ROT_TOOL_DOWN
 from blendctl.control.tank import tank_step, valve
-from blendctl.control.ufic import Reference
 from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
 from blendctl.foxglove import FoxgloveViews
 from blendctl.referee import Referee, RunEnded
@@ -57,7 +56,7 @@ from blendctl.sim.scene import World, build_world
 from blendctl.sim.tools import TOOLS
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64, RobotState
-from blendctl.step_record import StepRecord, step_fields, step_schema_name
+from blendctl.step_record import step_fields, step_schema_name, step_starts
 from blendctl.switching import SwitchingPolicy, make_policy
 from blendctl.trial import TrialSetup
 from blendctl.vocabulary import EventKind, Outcome
@@ -169,11 +168,6 @@ def _heap_frozen() -> Iterator[None]:
         yield
     finally:
         gc.unfreeze()
-
-
-def _ref_pose(ref: Reference) -> F64:
-    """x_d as 6 numbers for the log: position and the rotation vector of R_d R_down^T."""
-    return np.concatenate((ref.position, orientation_error(ref.rotation, ROT_TOOL_DOWN)))
 
 
 def _pose_dict(pose: FixturePose) -> dict[str, object]:
@@ -550,6 +544,7 @@ def run_trial(
     dt, tau_applied, t = recipe.simulation.dt_s, np.zeros(7), 0.0
     log_path.parent.mkdir(parents=True, exist_ok=True)
     fields, schema = step_fields(seq.n_bos), step_schema_name(seq.n_bos)
+    log_row = _LogRow(seq.n_bos)
     with (
         _InterruptLatch() as interrupt,
         RunLogWriter(log_path, metadata, fields, step_schema_name=schema) as log,
@@ -589,12 +584,12 @@ def run_trial(
                 wrench_applied, tau, power = trial.actuate(state, cmd.wrench, rho)
                 tank.charge(power, dt)
                 # --- log (float32) and MuJoCo step --------------------------------------------
-                rec = _record(
+                row = log_row.fill(
                     pqm, cmd, state, wrench_applied, tau, trial.truth.wrench_true, policy, tank, rho
                 )
-                log.step(t, np.concatenate(rec))
+                log.step(t, row)
                 if views is not None:  # Foxglove's topics, at 50 Hz
-                    views.step(t, rec)
+                    views.step(t, row)
                 if trial.disturber.drawn:  # fixture shift, push: before the physics step
                     _log_events(log, referee, t, trial.disturber.step(t, seq.active))
                 trial.step_physics(tau)
@@ -610,36 +605,52 @@ def run_trial(
             policy.close()
 
 
-def _record(
-    pqm: F64,
-    cmd: Command,
-    state: RobotState,
-    wrench_applied: F64,
-    tau: F64,
-    wrench_true: F64,
-    policy: SwitchingPolicy,
-    tank: _Tank,
-    rho: float,
-) -> StepRecord:
-    """This step's log record; ``rho`` is the valve that gated the step's wrench (27)."""
-    # the five scalars as one array, so the row is a concatenation of arrays only (numpy's fast path)
-    scalars = np.array((cmd.active_bo, *policy.detector_output(), tank.energy_j, rho))
-    return StepRecord(
-        pqm=pqm,
-        wrench_cmd=cmd.wrench,
-        wrench_applied=wrench_applied,
-        wrench_ext_est=state.wrench_ext,
-        wrench_true=wrench_true,
-        weights=cmd.weights,
-        active_bo=scalars[0:1],
-        detector=scalars[1:3],
-        tank=scalars[3:5],
-        q=state.q,
-        dq=state.dq,
-        tau=tau,
-        ref_pose=_ref_pose(cmd.reference),
-        wrench_target=cmd.wrench_target,
-    )
+class _LogRow:
+    """The step's ``/step`` row (float64, reused every step; the writer copies it), filled with the
+    fields of :class:`~blendctl.step_record.StepRecord` in one compiled call."""
+
+    def __init__(self, n_bos: int) -> None:
+        self._starts = step_starts(n_bos)
+        self._row = np.empty(sum(step_fields(n_bos).values()))
+
+    def fill(
+        self,
+        pqm: F64,
+        cmd: Command,
+        state: RobotState,
+        wrench_applied: F64,
+        tau: F64,
+        wrench_true: F64,
+        policy: SwitchingPolicy,
+        tank: _Tank,
+        rho: float,
+    ) -> F64:
+        """This step's row; ``rho`` is the valve that gated the step's wrench (27)."""
+        raw, mean = policy.detector_output()
+        ref = cmd.reference
+        kernels.step_row(
+            self._row,
+            self._starts,
+            pqm,
+            cmd.wrench,
+            wrench_applied,
+            state.wrench_ext,
+            wrench_true,
+            cmd.weights,
+            float(cmd.active_bo),
+            raw,
+            mean,
+            tank.energy_j,
+            rho,
+            state.q,
+            state.dq,
+            tau,
+            ref.position,
+            ref.rotation,
+            ROT_TOOL_DOWN,
+            cmd.wrench_target,
+        )
+        return self._row
 
 
 def _log_events(log: RunLogWriter, referee: Referee, t_s: float, events: Sequence[Event]) -> None:

@@ -52,6 +52,7 @@ import pinocchio as pin
 
 from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME
 from blendctl.state import F64
+from blendctl.step_record import step_fields, step_starts
 from blendctl.vocabulary import PQM_NAMES
 
 if TYPE_CHECKING:
@@ -59,7 +60,6 @@ if TYPE_CHECKING:
     from blendctl.runlog import RunLogWriter
     from blendctl.sim.fixtures.base import FixturePose
     from blendctl.sim.scene import World
-    from blendctl.step_record import StepRecord
 
 __all__ = ["VIEW_EVERY_N_STEPS", "WORLD_FRAME", "CdrLayout", "FoxgloveViews", "Msgdefs"]
 
@@ -389,10 +389,18 @@ class FoxgloveViews:
         self._pqm = _float32_template(len(PQM_NAMES))
         self._det = _float32_template(2, 1)  # y_hat and its moving average; delta
         self._blend = _blend_template(n_bos)
-        # the byte runs of _write()'s two concatenations: q, q_dot, tau, the 3 wrenches; the PQMs,
-        # the detector, w_BO, the tank
-        self._f8_cuts = _cuts([n_joints] * 3 + [6] * 3, 8)
-        self._f4_cuts = _cuts([len(PQM_NAMES), 2, n_bos, 2], 4)
+        # where the views' numbers sit in the /step row, and the byte runs of _write()'s two
+        # gathers: q, q_dot, tau, the 3 wrenches; the PQMs, the detector, w_BO, the tank
+        fields = step_fields(n_bos)
+        starts = dict(zip(fields, step_starts(n_bos).tolist(), strict=True))
+        f8 = ("q", "dq", "tau", "wrench_cmd", "wrench_ext_est", "wrench_true")
+        f4 = ("pqm", "detector", "weights", "tank")
+        self._f8_index = np.concatenate([np.arange(starts[f], starts[f] + fields[f]) for f in f8])
+        self._f4_index = np.concatenate([np.arange(starts[f], starts[f] + fields[f]) for f in f4])
+        self._q = slice(starts["q"], starts["q"] + n_joints)
+        self._active = starts["active_bo"]
+        self._f8_cuts = _cuts([fields[f] for f in f8], 8)
+        self._f4_cuts = _cuts([fields[f] for f in f4], 4)
         thresholds_f4 = np.asarray([*thresholds, math.nan], dtype=float).astype("<f4")  # last: the hold
         self._threshold_f4 = tuple(thresholds_f4[i : i + 1].tobytes() for i in range(n_bos + 1))
         self._active_u4 = tuple(_UINT32.pack(i) for i in range(n_bos + 1))
@@ -420,28 +428,30 @@ class FoxgloveViews:
         scene_ch = log.add_channel("/scene", "foxglove.SceneUpdate", "protobuf", scene_schema, "protobuf")
         log.message(scene_ch, 0.0, scene)
 
-    def step(self, t_s: float, rec: StepRecord) -> None:
-        """Log this step's views if one is due (the first step, then every ``every_n_steps``)."""
+    def step(self, t_s: float, row: F64) -> None:
+        """Log this step's views if one is due (the first step, then every ``every_n_steps``).
+
+        Args:
+            row: The step's ``/step`` row, float64 (:class:`~blendctl.step_record.StepRecord`).
+        """
         if self._wait:  # the steps without views: one compare, one store
             self._wait -= 1
             return
         self._wait = self._every - 1
-        self._write(t_s, rec)
+        self._write(t_s, row)
 
-    def _write(self, t_s: float, rec: StepRecord) -> None:
+    def _write(self, t_s: float, row: F64) -> None:
         """This step's message on every topic, in one order (the log's bytes depend on it)."""
         t_ns = round(t_s * 1e9)
         stamp = _STAMP.pack(*divmod(t_ns, 1_000_000_000))
-        # every number of the views as bytes, two numpy calls per type; the messages slice them
-        f8 = np.concatenate(
-            (rec.q, rec.dq, rec.tau, rec.wrench_cmd, rec.wrench_ext_est, rec.wrench_true), dtype="<f8"
-        ).tobytes()
+        # every number of the views as bytes, one gather per type; the messages slice them
+        f8 = row.take(self._f8_index).astype("<f8", copy=False).tobytes()
         q, dq, tau, *wrenches = map(f8.__getitem__, self._f8_cuts)
-        f4 = np.concatenate((rec.pqm, rec.detector, rec.weights, rec.tank), dtype="<f4").tobytes()
+        f4 = row.take(self._f4_index).astype("<f4").tobytes()
         pqm, detector, weights, tank = map(f4.__getitem__, self._f4_cuts)
-        active = int(rec.active_bo[0])
+        active = int(row[self._active])
         message = self._log.message_ns
-        message(self._ch_tf, t_ns, self._tf.join(self._tf_values(stamp, rec.q)))
+        message(self._ch_tf, t_ns, self._tf.join(self._tf_values(stamp, row[self._q])))
         message(self._ch_joints, t_ns, self._joints.join((stamp, q, dq, tau)))
         for ch, wrench in zip(self._ch_wrench, wrenches, strict=True):
             message(ch, t_ns, self._wrench.join((stamp, wrench)))

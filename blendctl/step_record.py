@@ -1,13 +1,17 @@
 """The per-step record of the run log, defined once: its fields, their order and sizes.
 
 :class:`StepRecord` is one control step as ``/step`` stores it (float32). The log's field
-layout (:func:`step_fields`) and the row the writer stores (``np.concatenate(record)``) both
-come from this one declaration, so they cannot disagree.
+layout (:func:`step_fields`) and the offsets at which the loop writes its row in one compiled
+call (:func:`step_starts`, :func:`~blendctl.control.kernels.step_row`) both come from this one
+declaration. The kernel takes the fields as arguments in this order; ``tests/test_kernels.py``
+holds its row to ``np.concatenate(record)``.
 """
 
 from __future__ import annotations
 
 from typing import Annotated, NamedTuple, get_type_hints
+
+import numpy as np
 
 from blendctl.state import F64
 from blendctl.vocabulary import N_PQM
@@ -57,6 +61,11 @@ _SIZES: dict[str, int] = {
 def step_fields(n_bos: int) -> dict[str, int]:
     """Field name -> number of float32 values of the ``/step`` record, in row order."""
     return {name: n_bos if _SIZES[name] == PER_BO else _SIZES[name] for name in StepRecord._fields}
+
+
+def step_starts(n_bos: int) -> np.ndarray:
+    """Index of each field's first value in the ``/step`` row, in row order (int64)."""
+    return np.cumsum([0, *step_fields(n_bos).values()])[:-1].astype(np.int64)
 
 
 def step_schema_name(n_bos: int) -> str:

@@ -1,4 +1,5 @@
-"""The written-out dense products of the compiled step (blendctl.control.kernels) against numpy."""
+"""The compiled step (blendctl.control.kernels): the written-out dense products against numpy, the
+/step row against the StepRecord it packs."""
 
 from __future__ import annotations
 
@@ -6,6 +7,9 @@ import numpy as np
 import pytest
 
 from blendctl.control import kernels
+from blendctl.control.poses import orientation_error
+from blendctl.control.pqm import ROT_TOOL_DOWN
+from blendctl.step_record import StepRecord, step_fields, step_starts
 
 
 @pytest.mark.parametrize(("m", "k", "n"), [(3, 3, 3), (6, 7, 7), (6, 7, 6), (7, 6, 6)])
@@ -65,3 +69,37 @@ def test_actuation_is_the_gated_wrench_its_torques_and_their_power() -> None:
         assert power == kernels.controller_power(dq, tau, g)
     nan = kernels.actuation(wrench * np.nan, 1.0, jac, jbar, g, q, dq, mass, q0, 20.0, limits)
     assert np.isnan(nan[1]).all() and np.isnan(nan[2])
+
+
+@pytest.mark.parametrize("n_bos", [1, 5])
+def test_step_row_is_the_step_record_concatenated(n_bos: int) -> None:
+    """The loop's one-call /step row holds each field of StepRecord where step_fields says."""
+    rng = np.random.default_rng(n_bos)
+    fields = step_fields(n_bos)
+    values = {name: rng.normal(size=size) for name, size in fields.items()}
+    rotation = kernels.axis_angle_matrix(rng.normal(size=3))
+    values["ref_pose"] = np.concatenate((values["ref_pose"][:3], orientation_error(rotation, ROT_TOOL_DOWN)))
+    values["active_bo"] = np.array([float(n_bos - 1)])
+    row = np.full(sum(fields.values()), np.nan)
+    v = values
+    kernels.step_row(
+        row,
+        step_starts(n_bos),
+        v["pqm"],
+        v["wrench_cmd"],
+        v["wrench_applied"],
+        v["wrench_ext_est"],
+        v["wrench_true"],
+        v["weights"],
+        v["active_bo"][0],
+        *v["detector"],
+        *v["tank"],
+        v["q"],
+        v["dq"],
+        v["tau"],
+        np.ascontiguousarray(v["ref_pose"][:3]),
+        rotation,
+        ROT_TOOL_DOWN,
+        v["wrench_target"],
+    )
+    np.testing.assert_array_equal(row, np.concatenate(StepRecord(**values)))

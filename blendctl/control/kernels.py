@@ -460,3 +460,57 @@ def interpolated_pose(
         velocity[i], velocity[3 + i] = ds * delta[i], ds * rotvec[i]
         acceleration[i], acceleration[3 + i] = dds * delta[i], dds * rotvec[i]
     return position, rotation, velocity, acceleration
+
+
+@njit(types.void(V, types.int64, V), cache=True)
+def _put(row: F64, start: int, values: F64) -> None:  # pragma: no cover - compiled
+    for i in range(values.shape[0]):
+        row[start + i] = values[i]
+
+
+@njit(
+    types.void(V, types.int64[::1], V, V, V, V, V, V, f8, f8, f8, f8, f8, V, V, V, V, M, M, V),
+    cache=True,
+)
+def step_row(
+    row: F64,
+    starts: np.ndarray,
+    pqm: F64,
+    wrench_cmd: F64,
+    wrench_applied: F64,
+    wrench_ext_est: F64,
+    wrench_true: F64,
+    weights: F64,
+    active_bo: float,
+    detector_raw: float,
+    detector_mean: float,
+    tank_j: float,
+    rho: float,
+    q: F64,
+    dq: F64,
+    tau: F64,
+    ref_position: F64,
+    ref_rotation: F64,
+    rot_tool_down: F64,
+    wrench_target: F64,
+) -> None:  # pragma: no cover - compiled
+    """One ``/step`` row into ``row``: the fields of :class:`~blendctl.step_record.StepRecord`
+    in its order, each from ``starts[i]`` (:func:`~blendctl.step_record.step_starts`).
+
+    The reference pose is x_d's position and the rotation vector of R_d R_down^T.
+    """
+    _put(row, starts[0], pqm)
+    _put(row, starts[1], wrench_cmd)
+    _put(row, starts[2], wrench_applied)
+    _put(row, starts[3], wrench_ext_est)
+    _put(row, starts[4], wrench_true)
+    _put(row, starts[5], weights)
+    row[starts[6]] = active_bo
+    row[starts[7]], row[starts[7] + 1] = detector_raw, detector_mean
+    row[starts[8]], row[starts[8] + 1] = tank_j, rho
+    _put(row, starts[9], q)
+    _put(row, starts[10], dq)
+    _put(row, starts[11], tau)
+    _put(row, starts[12], ref_position)
+    _put(row, starts[12] + 3, relative_rotation_vector(ref_rotation, rot_tool_down))
+    _put(row, starts[13], wrench_target)
