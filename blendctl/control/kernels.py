@@ -5,9 +5,11 @@ The equations are documented where they are used (:mod:`~blendctl.control.ufic`,
 element-wise arithmetic on 3-, 6- and 7-vectors, fused so that one control step makes a
 handful of calls instead of a few hundred tiny numpy operations, each of which costs more
 in interpreter overhead than in arithmetic. Inputs are plain float64 arrays; nothing here
-allocates more than its outputs and a few 6x7 intermediates. The small matrix products are
-written out (:func:`mat_mat`, :func:`mat_vec`, :func:`spd_inverse`) rather than left to BLAS
-and LAPACK (see the comment above them).
+allocates more than its outputs and a few 6x7 intermediates, and the loop's UFIC
+(:func:`ufic_wrench`) and log row (:func:`step_row`) write into buffers their caller owns
+(numba boxes every array it returns into a new numpy object, which cost more than UFIC's
+arithmetic). The small matrix products are written out (:func:`mat_mat`, :func:`mat_vec`,
+:func:`spd_inverse`) rather than left to BLAS and LAPACK (see the comment above them).
 """
 
 from __future__ import annotations
