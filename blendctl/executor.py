@@ -100,13 +100,17 @@ class TrialResult:
 
 
 class SensorNoise:
-    """Zero-mean Gaussian sensor noise, drawn in blocks (one RNG call per 1000 steps).
+    """Zero-mean Gaussian sensor noise, drawn in blocks (one RNG call per :attr:`BLOCK` steps).
 
     Per step: joint-position (7,) [rad], joint-velocity (7,) [rad/s] and joint-torque noise
-    (7,) [Nm], and f_ext noise (6,) [N, Nm], with the recipe's standard deviations.
+    (7,) [Nm], and f_ext noise (6,) [N, Nm], with the recipe's standard deviations. The
+    generator fills a block in stream order, so the values do not depend on the block size.
     """
 
-    BLOCK = 1000
+    BLOCK = 25
+    """Steps per draw: one call's overhead spread over 25 steps, while the draw itself stays a
+    small part of a step (a block of 1000 took 0.8-1 ms inside the loop, once a simulated
+    second: it set the controller's p99.9)."""
 
     def __init__(self, cfg: rc.Noise, rng: np.random.Generator) -> None:
         self._rng = rng
@@ -159,14 +163,26 @@ class _InterruptLatch:
 
 
 @contextmanager
-def _heap_frozen() -> Iterator[None]:
-    """The objects that exist before the loop (modules, models, the scene) sit out the loop's
-    garbage collections (:func:`gc.freeze`): a collection then scans what the loop allocated
-    only, instead of every object of torch, MuJoCo and pinocchio (milliseconds each)."""
+def _no_collections() -> Iterator[None]:
+    """No garbage collection inside the loop; what existed before it is frozen out of every later one.
+
+    A collection inside the loop stopped one step for 0.3 ms (generation 0) to 2 ms (generation 1),
+    about 20 times a usb run; those steps set the controller's p99.9 (usb oracle, 2026-12-17).
+    The loop makes next to no reference cycles (50 unreachable
+    objects over a whole usb oracle run, 231 with the learned detector's thread, 0 for the
+    baseline), so reference counting frees what it allocates and memory does not grow with the
+    steps. Collections resume after the loop, with the heap that existed before it frozen
+    (:func:`gc.freeze`): they then scan what the run allocated, not every object of torch,
+    MuJoCo and pinocchio.
+    """
+    was_enabled = gc.isenabled()
     gc.freeze()
+    gc.disable()
     try:
         yield
     finally:
+        if was_enabled:
+            gc.enable()
         gc.unfreeze()
 
 
@@ -548,7 +564,7 @@ def run_trial(
     with (
         _InterruptLatch() as interrupt,
         RunLogWriter(log_path, metadata, fields, step_schema_name=schema) as log,
-        _heap_frozen(),
+        _no_collections(),
     ):
         views = (
             FoxgloveViews(log, trial.world, trial.sensors.dyn, trial.believed, trial.thresholds())

@@ -184,8 +184,7 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
     waits: dict[int, float] = {}
     parts: dict[str, dict[int, float]] = {name: {} for name in PHASES}
     calls: list[float] = []
-    collections: list[float] = []
-    gc_steps: set[int] = set()
+    collections: dict[int, float] = {}  # step -> time in garbage collections [s]
     step, result, predict = mujoco.mj_step, Future.result, Detector.predict
     gc_start = [0.0]
 
@@ -221,8 +220,8 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
         if phase == "start":
             gc_start[0] = time.perf_counter()
         else:
-            collections.append(time.perf_counter() - gc_start[0])
-            gc_steps.add(len(stamps))
+            k = len(stamps)
+            collections[k] = collections.get(k, 0.0) + time.perf_counter() - gc_start[0]
 
     patches: list[tuple[Any, str, Any, Any]] = [
         (executor.mujoco, "mj_step", timed_step, step),
@@ -260,7 +259,7 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
             "controller_us": float(controller[i] * 1e6),
             "off_cpu_us": float(off_cpu[i] * 1e6),
             **{f"{name}_us": float(per[name][i] * 1e6) for name in PHASES},
-            "gc": i + 1 in gc_steps,
+            "gc": i + 1 in collections,
         }
         for i in np.argsort(compute)[::-1][:n_outliers]
     ]
@@ -278,7 +277,10 @@ def latency(trial: Callable[[], TrialResult], n_outliers: int = 10) -> dict[str,
         if wait.any()
         else None,
         "detector_call_us": percentiles_us(np.asarray(calls)) if calls else None,
-        "gc": {"collections": len(collections), "longest_us": max(collections, default=0.0) * 1e6},
+        "gc": {  # in the measured steps only: not the trial's setup before them or its end after them
+            "collections": sum(k in collections for k in steps),
+            "longest_us": max((collections[k] for k in steps if k in collections), default=0.0) * 1e6,
+        },
     }
 
 
