@@ -166,12 +166,12 @@ class _InterruptLatch:
 def _no_collections() -> Iterator[None]:
     """No garbage collection inside the loop; what existed before it is frozen out of every later one.
 
-    A collection inside the loop stopped one step for 0.3 ms (generation 0) to 2 ms (generation 1),
-    about 20 times a usb run; those steps set the controller's p99.9 (usb oracle, 2026-12-17).
-    The loop makes next to no reference cycles (50 unreachable
-    objects over a whole usb oracle run, 231 with the learned detector's thread, 0 for the
-    baseline), so reference counting frees what it allocates and memory does not grow with the
-    steps. Collections resume after the loop, with the heap that existed before it frozen
+    A collection inside the loop stopped one step for 0.3 ms (generation 0) to 2 ms (generation
+    1), about 20 times a usb run; those steps set the controller's p99.9 (usb oracle,
+    2026-12-17). The loop makes next to no reference cycles (50 unreachable objects over a
+    whole usb oracle run, 231 with the learned detector's thread, 0 for the baseline), so
+    reference counting frees what it allocates and memory does not grow with the steps.
+    Collections resume after the loop, with the heap that existed before it frozen
     (:func:`gc.freeze`): they then scan what the run allocated, not every object of torch,
     MuJoCo and pinocchio.
     """

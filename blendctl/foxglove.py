@@ -383,7 +383,7 @@ class FoxgloveViews:
             np.array([_AXIS_OF[kind] for kind in kinds]),
             np.array([model.joints[joint].idx_q for _, joint in moving], dtype=int),
         )
-        n_joints, n_bos = len(JOINT_NAMES), len(thresholds)
+        n_bos = len(thresholds)
         self._joints = _joint_state_template(JOINT_NAMES)
         self._wrench = _wrench_template(WORLD_FRAME)
         self._pqm = _float32_template(len(PQM_NAMES))
@@ -397,7 +397,7 @@ class FoxgloveViews:
         f4 = ("pqm", "detector", "weights", "tank")
         self._f8_index = np.concatenate([np.arange(starts[f], starts[f] + fields[f]) for f in f8])
         self._f4_index = np.concatenate([np.arange(starts[f], starts[f] + fields[f]) for f in f4])
-        self._q = slice(starts["q"], starts["q"] + n_joints)
+        self._q = slice(starts["q"], starts["q"] + fields["q"])
         self._active = starts["active_bo"]
         self._f8_cuts = _cuts([fields[f] for f in f8], 8)
         self._f4_cuts = _cuts([fields[f] for f in f4], 4)

@@ -60,21 +60,17 @@ class UficGains:
     """K_i [1/s]."""
     integral_limit: float
     """Bound on |K_i * integral| per axis [N, Nm]."""
-    critical_factor: F64 = field(init=False)
-    """2 zeta sqrt(K_ii) (6,): critical damping is this times sqrt(M_C,ii) (derived)."""
     integral_bound: float = field(init=False)
     """Bound on |integral| per axis, integral_limit / K_i [N s] (derived; inf when K_i = 0)."""
-    damping_fixed: F64 = field(init=False)
-    """Explicit D_C diagonal, or -1 per axis for critical damping (derived)."""
     table: F64 = field(init=False)
-    """The rows K_C, ``damping_fixed``, ``critical_factor``, ``min_damping`` (4, 6), one
-    argument of the compiled kernel (derived)."""
+    """The per-axis constants of the compiled kernel, one (4, 6) argument (derived): K_C; the
+    explicit D_C, or -1 per axis for critical damping; 2 zeta sqrt(K_ii), which times
+    sqrt(M_C,ii) is the critical D_ii; the floor on D_C."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "critical_factor", 2.0 * self.damping_ratio * np.sqrt(self.stiffness))
         fixed = np.full(6, -1.0) if self.damping is None else np.asarray(self.damping, dtype=float)
-        object.__setattr__(self, "damping_fixed", fixed)
-        table = np.array([self.stiffness, fixed, self.critical_factor, self.min_damping], dtype=float)
+        critical_factor = 2.0 * self.damping_ratio * np.sqrt(self.stiffness)
+        table = np.array([self.stiffness, fixed, critical_factor, self.min_damping], dtype=float)
         object.__setattr__(self, "table", table)
         bound = self.integral_limit / self.force_i if self.force_i > 0 else math.inf
         object.__setattr__(self, "integral_bound", bound)
