@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -103,3 +105,95 @@ def test_step_row_is_the_step_record_concatenated(n_bos: int) -> None:
         v["wrench_target"],
     )
     np.testing.assert_array_equal(row, np.concatenate(StepRecord(**values)))
+
+
+# --- the BOs' references, compiled: the same bits as their numpy transcription ----------------
+
+
+def _smoothstep(t_s: float, duration_s: float) -> float:
+    u = min(1.0, max(0.0, t_s / duration_s))
+    return u * u * (3.0 - 2.0 * u)
+
+
+def _down(force_n: float) -> np.ndarray:
+    return np.array([0.0, 0.0, -force_n, 0.0, 0.0, 0.0])
+
+
+def _numpy_reference(bo: Any, t_s: float, ctx: Any) -> tuple[np.ndarray, ...]:
+    """x_d, R_d, x_dot_d, x_ddot_d and f_d as Python floats and numpy arrays (the generators
+    before 2026-12-17)."""
+    import math
+
+    from blendctl.control.bos import min_jerk
+    from blendctl.control.poses import axis_angle_matrix
+
+    zero = np.zeros(6)
+    if bo.kind == "move_to_pose":
+        s, ds, dds = min_jerk(t_s, bo.duration_s)
+        delta = ctx.goal_position + np.asarray(bo.offset_m) - ctx.start_position
+        pose = kernels.interpolated_pose(
+            ctx.start_position, ctx.start_rotation, delta, ctx.start_to_goal_rotvec, s, ds, dds
+        )
+        return (*pose, zero)
+    if bo.kind == "establish_contact":
+        v, ramp_s = bo.approach_speed_m_s, 0.2
+        if t_s < ramp_s:
+            travel, speed = v * t_s * t_s / (2.0 * ramp_s), v * t_s / ramp_s
+        else:
+            travel, speed = v * (t_s - 0.5 * ramp_s), v
+        if travel >= bo.max_travel_m:
+            travel, speed = bo.max_travel_m, 0.0
+        position = ctx.start_position - np.array([0.0, 0.0, travel])
+        return position, ctx.goal_rotation, np.array([0.0, 0.0, -speed, 0.0, 0.0, 0.0]), zero, zero
+    if bo.kind in ("find_socket", "find_hole"):
+        b = bo.pitch_m / (2.0 * math.pi)
+        theta = math.sqrt(2.0 * bo.speed_m_s * max(t_s, 0.0) / b)
+        r = b * theta
+        if r > bo.max_radius_m:
+            t_edge = (bo.max_radius_m / b) ** 2 * b / (2.0 * bo.speed_m_s)
+            theta = bo.max_radius_m / b + bo.speed_m_s * (t_s - t_edge) / bo.max_radius_m
+            r = bo.max_radius_m
+        offset = np.array([r * math.cos(theta), r * math.sin(theta), 0.0])
+        wrench = _down(bo.force_n * _smoothstep(t_s, bo.force_ramp_s))
+        return ctx.start_position + offset, ctx.goal_rotation, zero, zero, wrench
+    assert bo.kind in ("insert", "plug")
+    sp = ctx.start_position
+    position = np.array([sp[0], sp[1], ctx.goal_position[2] - bo.depth_m])
+    a = bo.wiggle.amplitude_rad * _smoothstep(t_s, 0.5)
+    w = 2.0 * math.pi * bo.wiggle.frequency_hz * t_s
+    tilt = axis_angle_matrix(np.array([a * math.sin(w), a * math.cos(w) - a, 0.0]))
+    wrench = _down(bo.force_n * _smoothstep(t_s, bo.force_ramp_s))
+    return position, kernels.mat_mat(tilt, ctx.goal_rotation), zero, zero, wrench
+
+
+@pytest.mark.parametrize("process", ["usb", "peg-lt", "peg-ht"])
+def test_compiled_references_are_their_numpy_transcription_bit_for_bit(process: str) -> None:
+    """Every BO's reference over its ramps, the spiral beyond its radius included, equals the
+    numpy transcription in every bit (the golden runs depend on it)."""
+    from blendctl.control.bos import BOContext, reference
+    from blendctl.control.poses import axis_angle_matrix
+    from blendctl.recipe import load_recipe, resolve_process
+
+    recipe = load_recipe(resolve_process(process))
+    rng = np.random.default_rng(7)
+    goal_rotation = kernels.mat_mat(axis_angle_matrix(np.array([np.pi, 0.0, 0.0])), np.eye(3))
+    start_rotation = kernels.mat_mat(axis_angle_matrix(rng.normal(size=3) * 0.05), goal_rotation)
+    ctx = BOContext(
+        np.array([0.51, -0.02, 0.31]) + rng.normal(size=3) * 1e-3,
+        start_rotation,
+        np.array([0.5, 0.01, 0.1]),
+        goal_rotation,
+    )
+    times = np.concatenate([np.linspace(0.0, 1.0, 401), np.linspace(1.0, 40.0, 157), [-0.0, 1e-9]])
+    beyond = 0
+    for bo in recipe.bos:
+        if bo.kind not in ("move_to_pose", "establish_contact", "find_socket", "find_hole", "insert", "plug"):
+            continue
+        for t in times:
+            ref = reference(bo, float(t), ctx)
+            for got, want in zip(ref, _numpy_reference(bo, float(t), ctx), strict=True):
+                assert got.tobytes() == want.tobytes(), (bo.kind, t)
+            if bo.kind.startswith("find_"):
+                beyond += bool(np.hypot(*(ref.position - ctx.start_position)[:2]) >= bo.max_radius_m * 0.999)
+    if any(bo.kind.startswith("find_") for bo in recipe.bos):
+        assert beyond > 0  # the branch beyond the spiral's radius was compared too

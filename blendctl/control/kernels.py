@@ -464,6 +464,125 @@ def interpolated_pose(
     return position, rotation, velocity, acceleration
 
 
+# --- the BOs' references (blendctl.control.bos), whole ---------------------------------------
+# A reference is a few dozen flops, but written as Python floats and small numpy arrays it made a
+# dozen calls a step (13-20 us warm, about twice that in the loop; two references a step in a
+# blend). The same operations in the same order, compiled: numba's IEEE arithmetic and the libm
+# sin, cos and sqrt that CPython calls give the same bits (tests/test_kernels.py).
+
+
+@njit(f8(f8, f8), cache=True)
+def smoothstep(t_s: float, duration_s: float) -> float:  # pragma: no cover - compiled
+    """0 -> 1 over ``duration_s`` with zero slope at both ends (3 u^2 - 2 u^3)."""
+    u = min(1.0, max(0.0, t_s / duration_s))
+    return u * u * (3.0 - 2.0 * u)
+
+
+@njit(V(f8), cache=True)
+def down_force(force_n: float) -> F64:  # pragma: no cover - compiled
+    """f_d (6,) [N, Nm] of ``force_n`` pressed straight down (-z; negative pulls up)."""
+    wrench = np.zeros(6)
+    wrench[2] = -force_n
+    return wrench
+
+
+@njit(Tuple((V, M, V, V))(V, M, V, f8, f8, f8, V, f8, f8, f8), cache=True)
+def line_reference(
+    start_position: F64,
+    start_rotation: F64,
+    goal_position: F64,
+    offset_x: float,
+    offset_y: float,
+    offset_z: float,
+    rotvec: F64,
+    s: float,
+    ds: float,
+    dds: float,
+) -> tuple[F64, F64, F64, F64]:  # pragma: no cover - compiled
+    """Pose, twist and acceleration at phase s of the line from the start to goal + offset, and
+    of the rotation ``rotvec`` from the start orientation (:func:`interpolated_pose`)."""
+    delta = np.empty(3)
+    delta[0] = (goal_position[0] + offset_x) - start_position[0]
+    delta[1] = (goal_position[1] + offset_y) - start_position[1]
+    delta[2] = (goal_position[2] + offset_z) - start_position[2]
+    return interpolated_pose(start_position, start_rotation, delta, rotvec, s, ds, dds)
+
+
+@njit(Tuple((V, V))(V, f8, f8, f8, f8), cache=True)
+def descent_reference(
+    start_position: F64, speed_m_s: float, ramp_s: float, max_travel_m: float, t_s: float
+) -> tuple[F64, F64]:  # pragma: no cover - compiled
+    """Position (3,) and velocity (6,) of a reference that goes down at ``speed_m_s`` (reached
+    linearly over ``ramp_s``) and stops ``max_travel_m`` below the start."""
+    if t_s < ramp_s:
+        travel, speed = speed_m_s * t_s * t_s / (2.0 * ramp_s), speed_m_s * t_s / ramp_s
+    else:
+        travel, speed = speed_m_s * (t_s - 0.5 * ramp_s), speed_m_s
+    if travel >= max_travel_m:
+        travel, speed = max_travel_m, 0.0
+    position = start_position.copy()
+    position[2] = start_position[2] - travel
+    velocity = np.zeros(6)
+    velocity[2] = -speed
+    return position, velocity
+
+
+@njit(Tuple((V, V))(V, f8, f8, f8, f8, f8, f8), cache=True)
+def spiral_reference(
+    start_position: F64,
+    pitch_m: float,
+    speed_m_s: float,
+    max_radius_m: float,
+    force_n: float,
+    force_ramp_s: float,
+    t_s: float,
+) -> tuple[F64, F64]:  # pragma: no cover - compiled
+    """Position (3,) on an Archimedean spiral r = b theta (b = pitch / 2 pi) around the start,
+    travelled at about ``speed_m_s``, and the downward f_d (6,) ramped in over ``force_ramp_s``.
+
+    Arc length of r = b theta is about b theta^2 / 2, so theta(t) = sqrt(2 v t / b); beyond
+    ``max_radius`` the reference keeps circling at that radius.
+    """
+    b = pitch_m / (2.0 * math.pi)
+    theta = math.sqrt(2.0 * speed_m_s * max(t_s, 0.0) / b)
+    r = b * theta
+    if r > max_radius_m:
+        t_edge = math.pow(max_radius_m / b, 2.0) * b / (2.0 * speed_m_s)
+        theta = max_radius_m / b + speed_m_s * (t_s - t_edge) / max_radius_m
+        r = max_radius_m
+    position = np.empty(3)
+    position[0] = start_position[0] + r * math.cos(theta)
+    position[1] = start_position[1] + r * math.sin(theta)
+    position[2] = start_position[2] + 0.0
+    return position, down_force(force_n * smoothstep(t_s, force_ramp_s))
+
+
+@njit(Tuple((V, M, V))(V, V, M, f8, f8, f8, f8, f8, f8), cache=True)
+def push_in_reference(
+    start_position: F64,
+    goal_position: F64,
+    goal_rotation: F64,
+    depth_m: float,
+    force_n: float,
+    force_ramp_s: float,
+    wiggle_amplitude_rad: float,
+    wiggle_frequency_hz: float,
+    t_s: float,
+) -> tuple[F64, F64, F64]:  # pragma: no cover - compiled
+    """Position (3,): the start's xy at ``depth_m`` below the goal; orientation (3, 3): the goal's
+    tilted by a circular wiggle about base x and y (amplitude ramped in over 0.5 s); and the
+    downward f_d (6,) ramped in over ``force_ramp_s``."""
+    position = np.empty(3)
+    position[0], position[1] = start_position[0], start_position[1]
+    position[2] = goal_position[2] - depth_m
+    a = wiggle_amplitude_rad * smoothstep(t_s, 0.5)
+    w = 2.0 * math.pi * wiggle_frequency_hz * t_s
+    tilt = np.empty(3)
+    tilt[0], tilt[1], tilt[2] = a * math.sin(w), a * math.cos(w) - a, 0.0
+    rotation = mat_mat(axis_angle_matrix(tilt), goal_rotation)
+    return position, rotation, down_force(force_n * smoothstep(t_s, force_ramp_s))
+
+
 @njit(types.void(V, types.int64, V), cache=True)
 def _put(row: F64, start: int, values: F64) -> None:  # pragma: no cover - compiled
     for i in range(values.shape[0]):
