@@ -50,7 +50,11 @@ smoothstep = kernels.smoothstep
 
 
 def min_jerk(t_s: float, duration_s: float) -> tuple[float, float, float]:
-    """Minimum-jerk phase s, s_dot [1/s], s_ddot [1/s^2] with s: 0 -> 1 over ``duration_s``."""
+    """Minimum-jerk phase s, s_dot [1/s], s_ddot [1/s^2] with s: 0 -> 1 over ``duration_s``.
+
+    Python floats on purpose: CPython's ``u**3`` is libm's ``pow``; numba computes it as products,
+    which can differ in the last bit, and the golden runs were recorded with ``pow``.
+    """
     if t_s >= duration_s:
         return 1.0, 0.0, 0.0
     u = max(0.0, t_s / duration_s)
