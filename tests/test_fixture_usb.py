@@ -310,18 +310,21 @@ def test_the_socket_flags_a_full_plug_and_unplug_and_not_a_half_one() -> None:
 
 
 def test_the_fixture_frame_is_numpys_product() -> None:
-    # The compiled transform replaced ``rot.T @ (p - origin)``. It agrees to the last bits; on this
-    # machine (FMA, OpenBLAS) bit for bit, which keeps the golden runs, recorded with numpy's
-    # product, identical (tests/test_golden_runs.py checks the runs themselves).
+    # The compiled transform replaced ``rot.T @ (p - origin)``. It agrees with numpy's product to the
+    # round-off of a 3-term dot product (a few ulps of |p - origin|): bit for bit on a machine whose
+    # BLAS adds as it does, an ulp apart where the BLAS fuses multiply-adds (an AMD EPYC's OpenBLAS).
     pose = FixturePose((0.40, 0.0, 0.05), SOCKET_YAW_RAD + math.radians(1.0), (0.0012, -0.0016))
     socket = plug_scene(0.002, pose=pose).socket
     rot, origin = pose.rotation(), socket.true_position_m()
     rng = np.random.default_rng(0)
+    eps = np.finfo(np.float64).eps
     for scale_m in (1e-5, 1e-3, 1e-1):
         for point in origin + rng.normal(0.0, scale_m, (2000, 3)):
             frame = socket.to_fixture_frame(point)
             assert all(isinstance(v, float) for v in frame)
-            np.testing.assert_allclose(frame, rot.T @ (point - origin), rtol=0.0, atol=4e-16 * scale_m)
+            offset = point - origin
+            atol = 4.0 * eps * float(np.linalg.norm(offset))
+            np.testing.assert_allclose(frame, rot.T @ offset, rtol=0.0, atol=atol)
 
 
 def test_a_turned_and_tilted_socket_reports_the_tip_in_its_own_frame() -> None:
