@@ -616,13 +616,7 @@ def run_trial(
                     progress(t, seq.phase)
             raise RunEnded(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
         except RunEnded as end:
-            if views is not None:
-                views.flush()  # the last frame's topics still due
             return trial.finish(referee.ended(end), log, t, tank, time.perf_counter() - loop_start)
-        except BaseException:
-            if views is not None:
-                views.flush()  # kept too when the run breaks off, before the log says why
-            raise
         finally:
             policy.close()
 

@@ -32,10 +32,7 @@ The per-step messages have a fixed layout (every string and sequence length is k
 opens), so each is built once (:class:`CdrLayout`) as its constant bytes around slots for the
 numbers: a step's views cost two numpy calls per number type (every float64, every float32 number
 as bytes, which the messages slice), a few ``struct`` packs (the stamp, the joints' poses) and one
-``bytes.join`` per message, instead of a generic serializer's per-field Python calls. A frame's
-numbers are taken on its step and its topics written over its first four steps (``/tf``;
-``/joint_states``; the wrenches; ``/pqm``, ``/detector`` and ``/blend``), all stamped with that step,
-so no control step pays for a whole frame; the run's end writes what is still due. Decoders never
+``bytes.join`` per message, instead of a generic serializer's per-field Python calls. Decoders never
 see the difference; ``tests/test_foxglove.py`` compares every layout with ``mcap-ros2-support``'s
 serializer and reads every topic with ``mcap-ros2-support`` and ``mcap-protobuf-support``.
 """
@@ -45,7 +42,7 @@ from __future__ import annotations
 import itertools
 import math
 import struct
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -361,10 +358,6 @@ class FoxgloveViews:
         urdf_xml = dyn.urdf_xml
         self._every = int(every_n_steps)
         self._wait = 0  # steps until the next views: the first step has them
-        self._frame: tuple[int, bytes, bytes, bytes, int] = (0, b"", b"", b"", 0)
-        """The last frame's log time [ns], stamp, float64 and float32 numbers, and current BO."""
-        self._due: list[Callable[[], None]] = []
-        """The last frame's topics still to write, the next at the end."""
         self._fixture_body = world.model.body(world.fixture.frame_body).id
         base = model.frames[1].name  # the URDF's root link
         self._links = _kinematic_tree(model)
@@ -396,7 +389,7 @@ class FoxgloveViews:
         self._pqm = _float32_template(len(PQM_NAMES))
         self._det = _float32_template(2, 1)  # y_hat and its moving average; delta
         self._blend = _blend_template(n_bos)
-        # where the views' numbers sit in the /step row, and the byte runs of _begin_frame()'s two
+        # where the views' numbers sit in the /step row, and the byte runs of _write()'s two
         # gathers: q, q_dot, tau, the 3 wrenches; the PQMs, the detector, w_BO, the tank
         fields = step_fields(n_bos)
         starts = dict(zip(fields, step_starts(n_bos).tolist(), strict=True))
@@ -436,58 +429,32 @@ class FoxgloveViews:
         log.message(scene_ch, 0.0, scene)
 
     def step(self, t_s: float, row: F64) -> None:
-        """Log this step's share of the views: a frame is due on the first step, then every
-        ``every_n_steps``, and its topics are written over its first steps (:meth:`_begin_frame`).
+        """Log this step's views if one is due (the first step, then every ``every_n_steps``).
 
         Args:
             row: The step's ``/step`` row, float64 (:class:`~blendctl.step_record.StepRecord`).
         """
-        if self._wait:  # the steps between frames: one compare, one store (or one part due)
+        if self._wait:  # the steps without views: one compare, one store
             self._wait -= 1
-            if self._due:
-                self._due.pop()()
             return
         self._wait = self._every - 1
-        self.flush()  # frames closer than their parts: the last one's rest first
-        self._begin_frame(t_s, row)
+        self._write(t_s, row)
 
-    def flush(self) -> None:
-        """Write every topic of the last frame still due (at the end of a run, before its log closes)."""
-        while self._due:
-            self._due.pop()()
-
-    def _begin_frame(self, t_s: float, row: F64) -> None:
-        """Take this step's numbers as bytes, write ``/tf`` and leave the other topics due.
-
-        The frame's topics go out in one order (the log's bytes depend on it), one part a step:
-        ``/tf`` now, then ``/joint_states``, the three wrenches, and ``/pqm``, ``/detector`` and
-        ``/blend``, all stamped with this step. A step then pays about a quarter of a frame: the
-        whole frame in one step was the step compute's p99 (200-300 us of ``add_message`` and
-        packing, one step in 20).
-        """
+    def _write(self, t_s: float, row: F64) -> None:
+        """This step's message on every topic, in one order (the log's bytes depend on it)."""
         t_ns = round(t_s * 1e9)
         stamp = _STAMP.pack(*divmod(t_ns, 1_000_000_000))
         # every number of the views as bytes, one gather per type; the messages slice them
         f8 = row.take(self._f8_index).astype("<f8", copy=False).tobytes()
+        q, dq, tau, *wrenches = map(f8.__getitem__, self._f8_cuts)
         f4 = row.take(self._f4_index).astype("<f4").tobytes()
-        self._frame = (t_ns, stamp, f8, f4, int(row[self._active]))
-        self._log.message_ns(self._ch_tf, t_ns, self._tf.join(self._tf_values(stamp, row[self._q])))
-        self._due = [self._write_signals, self._write_wrenches, self._write_joints]  # popped from the end
-
-    def _write_joints(self) -> None:
-        t_ns, stamp, f8, _, _ = self._frame
-        q, dq, tau = (f8[cut] for cut in self._f8_cuts[:3])
-        self._log.message_ns(self._ch_joints, t_ns, self._joints.join((stamp, q, dq, tau)))
-
-    def _write_wrenches(self) -> None:
-        t_ns, stamp, f8, _, _ = self._frame
-        for ch, cut in zip(self._ch_wrench, self._f8_cuts[3:], strict=True):
-            self._log.message_ns(ch, t_ns, self._wrench.join((stamp, f8[cut])))
-
-    def _write_signals(self) -> None:
-        t_ns, _, _, f4, active = self._frame
-        pqm, detector, weights, tank = (f4[cut] for cut in self._f4_cuts)
+        pqm, detector, weights, tank = map(f4.__getitem__, self._f4_cuts)
+        active = int(row[self._active])
         message = self._log.message_ns
+        message(self._ch_tf, t_ns, self._tf.join(self._tf_values(stamp, row[self._q])))
+        message(self._ch_joints, t_ns, self._joints.join((stamp, q, dq, tau)))
+        for ch, wrench in zip(self._ch_wrench, wrenches, strict=True):
+            message(ch, t_ns, self._wrench.join((stamp, wrench)))
         message(self._ch_pqm, t_ns, self._pqm.join((pqm,)))
         message(self._ch_det, t_ns, self._det.join((detector, self._threshold_f4[active])))
         message(self._ch_blend, t_ns, self._blend.join((weights, self._active_u4[active], tank)))

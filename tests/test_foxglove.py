@@ -22,7 +22,7 @@ from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
 from test_disturbances import SHIFT  # the 2 mm shift in establish contact
 
-from blendctl.executor import _Trial, run_trial
+from blendctl.executor import run_trial
 from blendctl.foxglove import (
     _POSE,
     _STAMP,
@@ -31,7 +31,6 @@ from blendctl.foxglove import (
     URDF_ATTACHMENT,
     VIEW_EVERY_N_STEPS,
     WORLD_FRAME,
-    FoxgloveViews,
     Msgdefs,
     _blend_template,
     _float32_template,
@@ -42,9 +41,8 @@ from blendctl.foxglove import (
     tip_frame_chain,
 )
 from blendctl.recipe import parse_recipe, recipes_dir
-from blendctl.runlog import RunLogWriter, read_run
+from blendctl.runlog import read_run
 from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME
-from blendctl.step_record import step_fields, step_schema_name
 from blendctl.vocabulary import PQM_NAMES, EventKind, Method
 
 REPO = Path(__file__).resolve().parent.parent
@@ -406,46 +404,3 @@ def test_revolute_turns_are_bit_for_bit_the_former_vectorised_code() -> None:
         for angles in [np.array((special * 2)[:n]), *rng.uniform(-4.0, 4.0, (20, n))]:
             expected = _revolute_placements_numpy(placements, axes, angles[::-1])
             assert _poses(turns, angles).tobytes() == expected.tobytes()
-
-
-def test_a_frames_topics_are_spread_over_its_first_steps_and_flush_writes_the_rest(tmp_path: Path) -> None:
-    # One frame's topics go out over four steps (/tf; /joint_states; the wrenches; /pqm, /detector,
-    # /blend), in their one order and stamped with the frame's step; flush() writes what is still due.
-    recipe = parse_recipe((recipes_dir() / "touch.yaml").read_text(encoding="utf-8"), "touch.yaml")
-    trial = _Trial.build(recipe, "A", Method.ORACLE, 1, None, None)
-    n_bos = trial.sequencer.n_bos
-    path = tmp_path / "views.mcap"
-    with RunLogWriter(path, {}, step_fields(n_bos), step_schema_name=step_schema_name(n_bos)) as log:
-        views = FoxgloveViews(log, trial.world, trial.sensors.dyn, trial.believed, trial.thresholds())
-        written: list[tuple[int, int, int]] = []  # (step, channel, log time)
-        write = log.message_ns
-
-        def recording(channel: int, t_ns: int, data: bytes) -> None:
-            written.append((step, channel, t_ns))
-            write(channel, t_ns, data)
-
-        log.message_ns = recording  # type: ignore[method-assign]  # the real writer, watched
-        row = np.zeros(sum(step_fields(n_bos).values()))
-        for step in range(VIEW_EVERY_N_STEPS + 2):  # two frames; the second one cut short
-            views.step(step * 1e-3, row)
-        step = -1  # flush()
-        views.flush()
-        log.close("success", "test")
-    channels = {ch.id: ch.topic for ch in make_reader(path.open("rb")).get_summary().channels.values()}
-    by_step = defaultdict(list)
-    for step, channel, t_ns in written:
-        by_step[step].append((channels[channel], t_ns))
-    wrenches = ["/wrench/commanded", "/wrench/estimated", "/wrench/true"]
-    signals = ["/pqm", "/detector", "/blend"]
-    frame_2 = VIEW_EVERY_N_STEPS
-    assert {k: [topic for topic, _ in v] for k, v in by_step.items()} == {
-        0: ["/tf"],
-        1: ["/joint_states"],
-        2: wrenches,
-        3: signals,
-        frame_2: ["/tf"],
-        frame_2 + 1: ["/joint_states"],
-        -1: wrenches + signals,
-    }
-    assert {t for k, v in by_step.items() if k < frame_2 and k >= 0 for _, t in v} == {0}
-    assert {t for k, v in by_step.items() if k >= frame_2 or k < 0 for _, t in v} == {frame_2 * 1_000_000}
