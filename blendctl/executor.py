@@ -606,7 +606,7 @@ def run_trial(
                 log.step(t, row)
                 if views is not None:  # Foxglove's topics, at 50 Hz
                     views.step(t, row)
-                if trial.disturber.drawn:  # fixture shift, push: before the physics step
+                if trial.disturber.pending:  # fixture shift, push: before the physics step
                     _log_events(log, referee, t, trial.disturber.step(t, seq.active))
                 trial.step_physics(tau)
                 tau_applied = tau

@@ -78,11 +78,14 @@ def test_a_fixture_shift_moves_the_true_fixture_and_not_the_believed_one() -> No
     mujoco.mj_forward(world.model, world.data)
     before = world.data.xpos[frame].copy()
     contact = labels.index("establish_contact")
-    kinds = []
+    kinds, pending = [], []
     for k in range(400):  # 0.4 s with establish_contact active from t = 0
         kinds += [e.kind for e in disturber.step(k * 1e-3, (contact,))]
+        pending.append(disturber.pending)
         mujoco.mj_step(world.model, world.data)
     assert kinds == [EventKind.DISTURBANCE, EventKind.DISTURBANCE_END]
+    # pending until the step that ends the shift, then never again (the loop stops calling step)
+    assert pending[0] and not pending[-1] and pending == sorted(pending, reverse=True)
     np.testing.assert_allclose(world.data.xpos[frame] - before, [0.002, 0.0, 0.0], atol=1e-12)
     np.testing.assert_allclose(world.fixture.true_position_m(), np.add(true_pose.position_m, [0.002, 0, 0]))
     # the truth is read in the moved frame: the old feature point is now 2 mm off in fixture x

@@ -121,6 +121,9 @@ class Disturber:
         self._started = [False] * len(drawn)
         self._done = [False] * len(drawn)
         self._push = np.zeros(3)  # the force on the tool now [N]
+        self.pending = bool(drawn)
+        """Whether a disturbance is yet to start or still acting; once false, :meth:`step` has
+        nothing left to do (the fixtures stay where they went, the tool's applied force is zero)."""
 
     @property
     def push_force_n(self) -> F64:
@@ -168,4 +171,5 @@ class Disturber:
         self._push = push
         data = self._world.data
         data.xfrc_applied[self._world.tip_body_id, :3] = push
+        self.pending = not all(self._done)
         return events
