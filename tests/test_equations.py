@@ -178,6 +178,20 @@ def test_blended_wrench_20() -> None:
     assert np.allclose(blended_wrench(w, wrenches), [0.75, 0.5, 0.0, 0, 0, 0])
 
 
+@pytest.mark.parametrize("n_bos", [2, 3, 5])
+def test_blended_wrench_sums_in_bo_order_bit_for_bit(n_bos: int) -> None:
+    # (20) in one fixed order, the same on every CPU: ((w_0 f_0 + w_1 f_1) + w_2 f_2) + ..., each
+    # product and sum rounded on its own (no fused multiply-add), as numpy's elementwise ufuncs do
+    rng = np.random.default_rng(n_bos)
+    for _ in range(200):
+        wrenches = rng.normal(0.0, 30.0, (n_bos, 6))
+        w = rng.uniform(0.0, 1.0, n_bos)
+        expected = np.zeros(6)
+        for k in range(n_bos):
+            expected = expected + w[k] * wrenches[k]
+        assert blended_wrench(w, wrenches).tobytes() == expected.tobytes()
+
+
 # --- energy tank (25)-(27) ---------------------------------------------------------------------------------
 
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from blendctl.control import kernels
 from blendctl.state import F64
 
 
@@ -44,8 +45,11 @@ def blend_weights(n_bos: int, current: int, alpha: float, target: int | None = N
 
 
 def blended_wrench(weights: F64, wrenches: F64) -> F64:
-    """f'_ctrl of (20)-(21): sum_BO w_BO f_ctrl,BO.
+    """f'_ctrl of (20)-(21): sum_BO w_BO f_ctrl,BO, summed in BO order.
 
-    ``wrenches`` is (n_bos, 6); rows of BOs with zero weight are ignored.
+    ``wrenches`` is (n_bos, 6); rows of BOs with zero weight add exact zeros. Written out
+    (:func:`~blendctl.control.kernels.mat_vec`), not numpy's ``@``: the BLAS behind ``@`` picks its
+    kernel per CPU and rounds differently on each (an AMD EPYC's fuses multiply-adds), so the same
+    seed blended to other bits on another machine.
     """
-    return weights @ wrenches
+    return kernels.mat_vec(wrenches.T, weights)
