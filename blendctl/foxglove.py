@@ -494,21 +494,23 @@ class _RevoluteTurns:
 
     def __init__(self, placements: F64, axes: np.ndarray, q_index: np.ndarray) -> None:
         self._q_index = np.asarray(q_index, dtype=int)
-        joints = []
+        joints: list[tuple[float, ...]] = []
+        ks: list[int] = []
         for (tx, ty, tz, *v, w), k in zip(
             np.asarray(placements, dtype=float).tolist(), axes.tolist(), strict=True
         ):
             a, b = (k + 1) % 3, (k + 2) % 3
             vxe = [0.0, 0.0, 0.0]
             vxe[a], vxe[b] = v[b], -v[a]  # v x e_k = v_b e_a - v_a e_b for (k, a, b) cyclic
-            joints.append((tx, ty, tz, *v, w, *vxe, k, v[k]))
-        self._joints = tuple(joints)
+            joints.append((tx, ty, tz, *v, w, *vxe, v[k]))
+            ks.append(int(k))
+        self._joints = tuple(zip(joints, ks, strict=True))
 
     def poses(self, q: F64) -> list[bytes]:
         """Each joint's liMi at the angles of ``q`` [rad], as a 7-float64 ``geometry_msgs/Transform``."""
         half = 0.5 * q[self._q_index]
         out = []
-        for (tx, ty, tz, vx, vy, vz, w, ex, ey, ez, k, vk), s, c in zip(
+        for ((tx, ty, tz, vx, vy, vz, w, ex, ey, ez, vk), k), s, c in zip(
             self._joints, np.sin(half).tolist(), np.cos(half).tolist(), strict=True
         ):
             # (v, w) * (s e, c) = (w s e + c v + s v x e, w c - s v.e), e the unit axis

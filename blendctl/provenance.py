@@ -20,8 +20,9 @@ from pathlib import Path
 
 from blendctl import code_dirty
 
-DEPENDENCIES = ("mujoco", "pin", "torch", "numpy")
-"""Distributions whose versions every log records (``pin`` is pinocchio's)."""
+DEPENDENCIES = ("mujoco", "pin", "torch", "numpy", "numba")
+"""Distributions whose versions every log records (``pin`` is pinocchio's; numba compiles the
+controller's kernels)."""
 
 NOT_INSTALLED = "not installed"
 """The version recorded for a dependency that is not installed (torch is optional at run time)."""

@@ -5,12 +5,15 @@ float32 bytes, the events (without wall times) and the result's numbers. A refac
 leave all of it equal. The file was first written from logs of the code before the BO
 sequencer was split out of the executor (issue 13), so it pins the behaviour across that change.
 
-Bit-identity holds on one kind of CPU, not across them: numpy's BLAS picks its kernels by CPU
-(with or without fused multiply-adds), and so do numpy's SIMD loops and torch's CPU kernels
-(AVX2 or AVX-512). An AMD EPYC (Zen 3, AVX2) ran the oracle and learned touch trials an ulp
-apart from the record of the machine before it: ``tau`` and the tank's energy in the last digit,
-the detector's output, and every event at the same millisecond. So the file keeps one record per
-platform (:func:`platform_key`), and
+Bit-identity holds on one kind of CPU with one set of the libraries that do the arithmetic, not
+across them: numpy's BLAS picks its kernels by CPU (with or without fused multiply-adds), and so
+do numpy's SIMD loops and torch's CPU kernels (AVX2 or AVX-512). An AMD EPYC (Zen 3, AVX2) ran
+the oracle and learned touch trials an ulp apart from the record of the machine before it:
+``tau`` and the tank's energy in the last digit, the detector's output, and every event at the
+same millisecond. On that same CPU, MuJoCo 4.2.0 ran the learned trial's contact phase an ulp
+apart from MuJoCo 4.1.0 (``dq`` and the true contact wrench; 2026-12-22), a fresh install having
+taken the new release. So the file keeps one record per platform (:func:`platform_key`: the CPU
+and those libraries' versions), and
 
 * on a platform that has a record, every bit must match it (the refactoring check);
 * on every platform, the run must agree with every platform's record as far as round-off can
@@ -36,6 +39,7 @@ from typing import Any
 import pytest
 
 from blendctl.executor import run_trial
+from blendctl.provenance import versions
 from blendctl.recipe import Recipe
 from blendctl.runlog import read_run
 from blendctl.vocabulary import Method
@@ -74,7 +78,9 @@ few tens of milliseconds of a BO, at the time tolerance above)."""
 
 
 def platform_key() -> str:
-    """The CPU as far as it decides round-off: vendor, family, model, and AVX-512 or not."""
+    """What decides round-off: the CPU (vendor, family, model, AVX-512 or not), the C library,
+    and the versions of Python and of the libraries that compute a run (MuJoCo, pinocchio,
+    torch, numpy, numba: :func:`blendctl.provenance.versions`)."""
     info: dict[str, str] = {}
     cpuinfo = Path("/proc/cpuinfo")
     if cpuinfo.exists():
@@ -91,7 +97,9 @@ def platform_key() -> str:
             "avx512f" if "avx512f" in flags else ("avx2" if "avx2" in flags else "no-avx2"),
         )
     )
-    return f"{platform.system()} {platform.machine()}, {cpu}"
+    libc = " ".join(platform.libc_ver())
+    libraries = ", ".join(f"{name} {version}" for name, version in versions().items())
+    return f"{platform.system()} {platform.machine()}, {cpu} | {libc}, {libraries}"
 
 
 def fingerprint(log: Path, result: dict[str, Any]) -> dict[str, Any]:
