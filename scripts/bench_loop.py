@@ -1,7 +1,7 @@
 """Loop benchmark: closed-loop step time vs. the bare MuJoCo step of the same scene.
 
 Usage: python scripts/bench_loop.py [PROCESS ...] [--pos A] [--seed 1] [--method oracle] [--repeat 3]
-       [--detector-hz 25 50 100]
+       [--detector-hz 25 50 100] [--scenario NAME ...]
 
 For each process it runs full trials with MCAP logging on (to a temporary folder) and, in the
 same run, times the physics alone. Columns:
@@ -19,6 +19,12 @@ same run, times the physics alone. Columns:
 With ``--method learned`` it also times one detector call (a 500 x 32 window, median of 200
 calls) and, with ``--detector-hz``, repeats every process at each detector rate (the recipe's
 ``detector_every_n_steps`` set to 1000 / Hz); ``Hz`` is then the first column.
+
+With ``--scenario NAME`` (repeatable) every process runs in each named disturbance scenario of
+``docs/results/scenario-*`` (:mod:`blendctl.experiments.scenarios`: recovery on, and the
+scenario's fixture shift or push), one row each; ``recovery-on`` is the undisturbed one. The
+repeats of one process's variants (scenarios, detector rates) run interleaved, so that the
+machine's drift falls on all of them alike.
 
 With ``--views`` it also runs, interleaved, trials with and without the Foxglove topics
 (:mod:`blendctl.foxglove`) and prints what they cost: loop time per step and log size per
@@ -52,9 +58,11 @@ import json
 import math
 import resource
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +70,9 @@ import mujoco
 import numpy as np
 
 import blendctl.executor as executor
+from blendctl.errors import BlendctlError
 from blendctl.executor import TrialResult, TrialSetup, build_trial_world, run_trial
+from blendctl.experiments import scenarios
 from blendctl.recipe import Recipe, apply_overrides, load_recipe, resolve_process
 from blendctl.vocabulary import Method
 
@@ -403,6 +413,128 @@ def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class BenchCase:
+    """One benchmarked variant: a process at a detector rate or in a disturbance scenario."""
+
+    process: str
+    """The row's name: the process, with its detector rate or scenario."""
+    recipe: Recipe
+    trial: Callable[..., TrialResult]
+    """Runs one logged trial (``foxglove=False``: without the Foxglove topics)."""
+    result: TrialResult
+    """The warm-up trial's result."""
+    steps: int
+    scenario: str | None
+    """The disturbance scenario (:mod:`blendctl.experiments.scenarios`), if any."""
+
+
+def bench_case(
+    process: str,
+    hz: float | None,
+    scenario: str | None,
+    sets: list[str],
+    tmp: Path,
+    position: str,
+    method: str,
+    seed: int,
+) -> BenchCase:
+    """``process``'s recipe with ``sets``, then the detector rate ``hz`` or ``scenario``'s
+    overrides (:mod:`blendctl.experiments.scenarios`); its trial, warmed up once."""
+    path = resolve_process(process)
+    text = path.read_text(encoding="utf-8")
+    overrides = [*sets, *(scenarios.overrides(scenario) if scenario else ())]
+    recipe, text = apply_overrides(text, overrides, str(path)) if overrides else (load_recipe(path), text)
+    name = process
+    if hz is not None:
+        data = recipe.model_dump(mode="json")
+        data["simulation"]["detector_every_n_steps"] = max(1, round(1.0 / (hz * recipe.simulation.dt_s)))
+        recipe = Recipe.model_validate(data)
+        name = f"{hz:g}Hz {name}"
+    if scenario is not None:
+        name = f"{name} [{scenario}]"
+
+    def trial(foxglove: bool = True) -> TrialResult:
+        log = tmp / f"{name}-{foxglove}.mcap"
+        return run_trial(recipe, text, position, method, seed, log, foxglove=foxglove)
+
+    result = trial()  # warm-up: fixture imports, caches
+    steps = round(result.duration_s / recipe.simulation.dt_s) + 1
+    return BenchCase(name, recipe, trial, result, steps, scenario)
+
+
+def measure_row(
+    case: BenchCase, loops: list[float], trials: list[float], args: argparse.Namespace, tmp: Path, width: int
+) -> dict[str, Any]:
+    """Print ``case``'s line from its timed repeats (``loops``: loop wall times, ``trials``: whole
+    trials [s]), measure what ``args`` asks beside (physics, floor, latency, views); its report row.
+    ``width``: of the name column."""
+    process, recipe, trial, result, steps = case.process, case.recipe, case.trial, case.result, case.steps
+    loop_us = statistics.median(loops) / steps * 1e6
+    physics_us, pinocchio_us = in_loop_physics_us(trial)
+    bare_us = bare_step_us(recipe, args.pos, args.seed)
+    sim_s = result.duration_s
+    rtf, best = sim_s / statistics.median(loops), sim_s / min(loops)
+    rtf_trial = sim_s / statistics.median(trials)
+    print(
+        f"{process:{width}s} {steps:6d} {loop_us:8.1f} {physics_us:10.1f} {bare_us:8.1f} "
+        f"{loop_us / bare_us:6.1f} {rtf:5.1f}x {best:5.1f}x {rtf_trial:5.1f}x  {result.reason}"
+    )
+    row: dict[str, Any] = {
+        "process": process,
+        "scenario": case.scenario,
+        "steps": steps,
+        "loop_us": loop_us,
+        "physics_us": physics_us,
+        "pinocchio_us": pinocchio_us,
+        "bare_us": bare_us,
+        "rtf": rtf,
+        "rtf_best": best,
+        "rtf_trial": rtf_trial,
+        "outcome": result.reason,
+        "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+    if args.floor:
+        row["floor_us"] = floor_us(recipe, args.pos, args.seed)
+        in_trial = physics_us + pinocchio_us
+        print(
+            f"  floor (mj_step + pinocchio terms): {row['floor_us']:.1f} us/step in free space, "
+            f"{in_trial:.1f} inside this trial (contacts); loop / floor "
+            f"{loop_us / row['floor_us']:.1f} and {loop_us / in_trial:.1f}; "
+            f"peak memory {row['peak_rss_mib']:.0f} MiB"
+        )
+    if args.latency:
+        row["latency"] = lat = latency(trial)
+        c = lat["controller_us"]
+        print(
+            f"  controller compute per step: p50 {c['p50']:.0f}, p99 {c['p99']:.0f}, "
+            f"p99.9 {c['p99.9']:.0f}, max {c['max']:.0f} us; gc {lat['gc']['collections']} "
+            f"collections, longest {lat['gc']['longest_us']:.0f} us"
+        )
+        on, off = lat["on_cpu_us"], lat["off_cpu_us"]
+        print(
+            f"    on the CPU p50 {on['p50']:5.0f}, p99 {on['p99']:5.0f}, p99.9 {on['p99.9']:5.0f}, "
+            f"max {on['max']:6.0f} us; off it (preempted, GIL) p99.9 {off['p99.9']:.0f}, "
+            f"max {off['max']:.0f} us, {off['total_ms']:.0f} ms in all"
+        )
+        for name, q in lat["split_us"].items():
+            print(
+                f"    {name:10s} p50 {q['p50']:5.0f}, p99 {q['p99']:5.0f}, "
+                f"p99.9 {q['p99.9']:5.0f}, max {q['max']:6.0f} us"
+            )
+        print("  slowest steps (us): " + "; ".join(_outlier(o) for o in lat["outliers"][:5]))
+        if lat["detector_call_us"]:
+            d, w = lat["detector_call_us"], lat["detector_wait_us"]
+            waited = f"waits {w['total_ms']:.0f} ms in all, max {w['max']:.0f} us" if w else "no waits"
+            print(
+                f"  detector window -> answer: p50 {d['p50']:.0f}, p99 {d['p99']:.0f}, "
+                f"max {d['max']:.0f} us; the loop's {waited}"
+            )
+    if args.views:
+        row["views"] = print_views_cost(process, trial, steps, sim_s, args.repeat, tmp)
+    return row
+
+
 def main() -> None:
     """Run the benchmark and print one line per process (``--table``: render two reports)."""
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
@@ -418,6 +550,13 @@ def main() -> None:
         default=[],
         metavar="KEY=VALUE",
         help="recipe override (repeatable), e.g. simulation.recovery=true or simulation.disturbances=[...]",
+    )
+    parser.add_argument(
+        "--scenario",
+        action="append",
+        default=[],
+        choices=list(scenarios.SCENARIOS),
+        help="a disturbance scenario of docs/results (repeatable): each process runs in each, interleaved",
     )
     parser.add_argument(
         "--views", action="store_true", help="also time trials without the Foxglove topics against with them"
@@ -449,108 +588,35 @@ def main() -> None:
     if args.method == Method.LEARNED:
         report["detector_call_ms"] = detector_call_ms()
         print(f"one detector call: {report['detector_call_ms']:.2f} ms (median of 200, 1 thread)")
+    width = 12 + max((len(name) + 3 for name in args.scenario), default=0)  # "usb [push-insert]"
     head = ("process", "steps", "loop us", "physics us", "bare us", "ratio", "RTF", "best", "trial")
     print(
-        f"{head[0]:12s} {head[1]:>6s} {head[2]:>8s} {head[3]:>10s} {head[4]:>8s} {head[5]:>6s} "
+        f"{head[0]:{width}s} {head[1]:>6s} {head[2]:>8s} {head[3]:>10s} {head[4]:>8s} {head[5]:>6s} "
         f"{head[6]:>6s} {head[7]:>6s} {head[8]:>6s}  outcome"
     )
     with tempfile.TemporaryDirectory() as tmp:
         rates: list[float | None] = list(args.detector_hz) or [None]
-        for process, hz in ((p, r) for p in args.processes for r in rates):
-            path = resolve_process(process)
-            text = path.read_text(encoding="utf-8")
-            recipe, text = (
-                apply_overrides(text, args.set, str(path)) if args.set else (load_recipe(path), text)
-            )
-            if hz is not None:
-                data = recipe.model_dump(mode="json")
-                data["simulation"]["detector_every_n_steps"] = max(
-                    1, round(1.0 / (hz * recipe.simulation.dt_s))
-                )
-                recipe = Recipe.model_validate(data)
-                process = f"{hz:g}Hz {process}"
-
-            def trial(
-                recipe: Recipe = recipe, text: str = text, process: str = process, foxglove: bool = True
-            ) -> TrialResult:
-                log = Path(tmp) / f"{process}-{foxglove}.mcap"
-                return run_trial(recipe, text, args.pos, args.method, args.seed, log, foxglove=foxglove)
-
-            result = trial()  # warm-up: fixture imports, caches
-            steps = round(result.duration_s / recipe.simulation.dt_s) + 1
-            loops, trials = [], []
+        named: list[str | None] = list(args.scenario) or [None]
+        for group in ([(p, r, n) for r in rates for n in named] for p in args.processes):
+            cases = [bench_case(*c, args.set, Path(tmp), args.pos, args.method, args.seed) for c in group]
+            # the repeats of one process's variants interleaved, so the machine's drift is shared
+            loops: list[list[float]] = [[] for _ in cases]
+            trials: list[list[float]] = [[] for _ in cases]
             for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                loops.append(trial().loop_wall_s)
-                trials.append(time.perf_counter() - t0)
-            loop_us = statistics.median(loops) / steps * 1e6
-            physics_us, pinocchio_us = in_loop_physics_us(trial)
-            bare_us = bare_step_us(recipe, args.pos, args.seed)
-            sim_s = result.duration_s
-            rtf, best = sim_s / statistics.median(loops), sim_s / min(loops)
-            rtf_trial = sim_s / statistics.median(trials)
-            print(
-                f"{process:12s} {steps:6d} {loop_us:8.1f} {physics_us:10.1f} {bare_us:8.1f} "
-                f"{loop_us / bare_us:6.1f} {rtf:5.1f}x {best:5.1f}x {rtf_trial:5.1f}x  {result.reason}"
-            )
-            row: dict[str, Any] = {
-                "process": process,
-                "steps": steps,
-                "loop_us": loop_us,
-                "physics_us": physics_us,
-                "pinocchio_us": pinocchio_us,
-                "bare_us": bare_us,
-                "rtf": rtf,
-                "rtf_best": best,
-                "rtf_trial": rtf_trial,
-                "outcome": result.reason,
-                "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-            }
-            if args.floor:
-                row["floor_us"] = floor_us(recipe, args.pos, args.seed)
-                in_trial = physics_us + pinocchio_us
-                print(
-                    f"  floor (mj_step + pinocchio terms): {row['floor_us']:.1f} us/step in free space, "
-                    f"{in_trial:.1f} inside this trial (contacts); loop / floor "
-                    f"{loop_us / row['floor_us']:.1f} and {loop_us / in_trial:.1f}; "
-                    f"peak memory {row['peak_rss_mib']:.0f} MiB"
-                )
-            if args.latency:
-                row["latency"] = lat = latency(trial)
-                c = lat["controller_us"]
-                print(
-                    f"  controller compute per step: p50 {c['p50']:.0f}, p99 {c['p99']:.0f}, "
-                    f"p99.9 {c['p99.9']:.0f}, max {c['max']:.0f} us; gc {lat['gc']['collections']} "
-                    f"collections, longest {lat['gc']['longest_us']:.0f} us"
-                )
-                on, off = lat["on_cpu_us"], lat["off_cpu_us"]
-                print(
-                    f"    on the CPU p50 {on['p50']:5.0f}, p99 {on['p99']:5.0f}, p99.9 {on['p99.9']:5.0f}, "
-                    f"max {on['max']:6.0f} us; off it (preempted, GIL) p99.9 {off['p99.9']:.0f}, "
-                    f"max {off['max']:.0f} us, {off['total_ms']:.0f} ms in all"
-                )
-                for name, q in lat["split_us"].items():
-                    print(
-                        f"    {name:10s} p50 {q['p50']:5.0f}, p99 {q['p99']:5.0f}, "
-                        f"p99.9 {q['p99.9']:5.0f}, max {q['max']:6.0f} us"
-                    )
-                print("  slowest steps (us): " + "; ".join(_outlier(o) for o in lat["outliers"][:5]))
-                if lat["detector_call_us"]:
-                    d, w = lat["detector_call_us"], lat["detector_wait_us"]
-                    waited = (
-                        f"waits {w['total_ms']:.0f} ms in all, max {w['max']:.0f} us" if w else "no waits"
-                    )
-                    print(
-                        f"  detector window -> answer: p50 {d['p50']:.0f}, p99 {d['p99']:.0f}, "
-                        f"max {d['max']:.0f} us; the loop's {waited}"
-                    )
-            if args.views:
-                row["views"] = print_views_cost(process, trial, steps, sim_s, args.repeat, Path(tmp))
-            report["rows"].append(row)
+                for i, case in enumerate(cases):
+                    t0 = time.perf_counter()
+                    loops[i].append(case.trial().loop_wall_s)
+                    trials[i].append(time.perf_counter() - t0)
+            for case, case_loops, case_trials in zip(cases, loops, trials, strict=True):
+                report["rows"].append(measure_row(case, case_loops, case_trials, args, Path(tmp), width))
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
         print(f"wrote {args.json}")
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except BlendctlError as err:  # a bad recipe, override or process name: the message, no traceback
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
