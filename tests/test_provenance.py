@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import mujoco
+import numba
 import numpy as np
 import pytest
 from typer.testing import CliRunner
@@ -91,6 +92,7 @@ def test_a_learned_runs_log_says_what_produced_it(runs: dict[str, Path], short_t
         "pin": pinocchio.__version__,
         "torch": torch.__version__,
         "numpy": np.__version__,
+        "numba": numba.__version__,
     }
     assert meta["platform"] == platform.platform()
     assert json.loads(meta["command_line"]) == sys.argv
