@@ -6,6 +6,7 @@ made to miss the hole once (or always), so the recovery the recipe declares is w
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -13,8 +14,10 @@ import mujoco
 import numpy as np
 import pytest
 import yaml
+from typer.testing import CliRunner
 
 from blendctl import recipe as rc
+from blendctl.cli import app
 from blendctl.errors import RecipeError
 from blendctl.executor import TrialSetup, build_trial_world, run_trial
 from blendctl.experiments.plot import _mark_events, plot_run
@@ -235,17 +238,38 @@ BAD = [
 ]
 
 
-@pytest.mark.parametrize(("path", "value", "field"), BAD, ids=[b[2] for b in BAD])
-def test_bad_recoveries_and_disturbances_are_refused_naming_the_field(
-    path: tuple[str | int, ...], value: object, field: str
-) -> None:
+def _bad_peg_lt(path: tuple[str | int, ...], value: object) -> str:
+    """The peg-lt recipe's YAML with the entry at ``path`` set to ``value``."""
     data = _data("peg-lt")
     node: Any = data
     for key in path[:-1]:
         node = node[key]
     node[path[-1]] = value
-    text = yaml.safe_dump(data, sort_keys=False)
+    return yaml.safe_dump(data, sort_keys=False)
+
+
+@pytest.mark.parametrize(("path", "value", "field"), BAD, ids=[b[2] for b in BAD])
+def test_bad_recoveries_and_disturbances_are_refused_naming_the_field(
+    path: tuple[str | int, ...], value: object, field: str
+) -> None:
     with pytest.raises(RecipeError) as info:
-        parse_recipe(text, "bad.yaml")
+        parse_recipe(_bad_peg_lt(path, value), "bad.yaml")
     message = str(info.value)
     assert field in message and "line" in message, message
+
+
+@pytest.mark.parametrize(("path", "value", "field"), BAD, ids=[b[2] for b in BAD])
+def test_validate_refuses_them_with_exit_2_and_the_line(
+    path: tuple[str | int, ...], value: object, field: str, tmp_path: Path
+) -> None:
+    bad, text = tmp_path / "bad.yaml", _bad_peg_lt(path, value)
+    bad.write_text(text, encoding="utf-8")
+    result = CliRunner().invoke(app, ["validate", str(bad)])
+    assert result.exit_code == 2, result.output
+    assert isinstance(result.exception, SystemExit)  # a usage error, not a traceback
+    named = re.search(rf"{re.escape(str(bad))}:(\d+): (\S+):", result.stderr)
+    assert named is not None and field in named.group(2), result.stderr
+    # the line named is the field's key or its value just below it
+    lines = text.splitlines()[: int(named.group(1))]
+    key = field.rsplit(".", 1)[-1] + ":"
+    assert any(key in line for line in lines[-3:]), (lines[-3:], field)
