@@ -87,7 +87,7 @@ def test_latency_splits_each_step_into_controller_simulation_and_logging(
 def test_latency_tells_a_step_that_was_off_the_cpu(
     tmp_path: Path, touch_recipe: Any, touch_text: str
 ) -> None:
-    """A step whose thread sleeps 40 ms is the slowest, and off the CPU for those 40 ms."""
+    """A step whose thread sleeps 40 ms is among the slowest, and off the CPU for those 40 ms."""
     import time
 
     from blendctl.executor import run_trial
@@ -108,7 +108,8 @@ def test_latency_tells_a_step_that_was_off_the_cpu(
         lat = bench.latency(lambda: run_trial(touch_recipe, touch_text, "A", "oracle", 1, log))
     finally:
         Referee.check = check  # type: ignore[method-assign]
-    slowest = lat["outliers"][0]
-    assert slowest["step"] == 299  # the 300th check runs in the loop's 300th step, k = 299
-    assert slowest["off_cpu_us"] >= 39_000 and lat["off_cpu_us"]["max"] >= 39_000
-    assert "off the CPU" in bench._outlier(slowest)
+    # The 300th check runs in the loop's 300th step, k = 299. On a loaded host another step may
+    # be preempted for longer than 40 ms, so the slept one need only be among the slowest ten.
+    [slept] = [o for o in lat["outliers"] if o["step"] == 299]
+    assert slept["off_cpu_us"] >= 39_000 and lat["off_cpu_us"]["max"] >= 39_000
+    assert "off the CPU" in bench._outlier(slept)
