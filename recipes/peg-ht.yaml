@@ -111,8 +111,14 @@ bos:
     # Not found by trial: no run at any position was used to choose 2 mm, 2 s or max_tries.
     # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
     no_progress: {min_depth_m: 0.002, window_s: 2.0}
-    # A peg that missed the hole goes back to searching for it, from where it is (twice at most).
-    recover: {back_to: find_hole, when: [timeout, no_progress], max_tries: 2}
+    # A peg that stalled goes back to the approach above the believed hole (twice at most), then
+    # touches down and searches again: a peg pushed over, wedged, or left on the flat by a wrong
+    # switch is freed by lifting, and the new search starts where the first one did (the usb
+    # recipe's plug says why a search restarted from where the tool is can miss). Checked, not
+    # tuned, at the training positions T1-T5 only (seeds 1000-1002, usb and both pegs, push
+    # scenarios): back to the search completed 39 of 45 pushed oracle runs and 20 of 45 learned
+    # runs pushed during the search; back to the approach 45 and 34. No run at A or B chose this.
+    recover: {back_to: move_to_pose, when: [timeout, no_progress], max_tries: 2}
 blending: {duration_s: 0.5, sharpness: 10.0}
 # Paper Fig. 5: E_tank(0) = 1 J, no cap; it holds. Measured (10 trials x A/B x oracle/baseline):
 # the low point, 0.53-0.67 J left, is always in move-to-pose (the arm's kinetic energy, given back

@@ -107,9 +107,17 @@ bos:
     # Not found by trial: no run at any position was used to choose 2 mm, 2 s or max_tries.
     # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
     no_progress: {min_depth_m: 0.002, window_s: 2.0}
-    # A plug that missed the socket goes back to searching for it, from where it is: the spiral
-    # starts again around the tool, which sits beside the mouth (twice at most).
-    recover: {back_to: find_socket, when: [timeout, no_progress], max_tries: 2}
+    # A plug that stalled goes back to the approach above the believed mouth (twice at most), then
+    # touches down and searches again. Physics: a push or a wrong switch can leave the plug pressed
+    # on the board away from the mouth, where the friction of the full push (28 N at the recipe's
+    # mu 0.3-0.5: 8-14 N) holds it against the 300 N/m x/y spring up to 3-5 cm off; a search
+    # restarted from there circles the wrong spot, and a jammed plug stays jammed. Lifting first
+    # frees it, and the new search starts where the first one did. Checked, not tuned, at the
+    # training positions T1-T5 only (seeds 1000-1002, usb and both pegs, the push scenarios of
+    # blendctl/experiments/scenarios.py): back to the search completed 39 of 45 pushed oracle runs
+    # and 20 of 45 learned runs pushed during the search; back to the approach 45 and 34. No run
+    # at A or B chose this.
+    recover: {back_to: move_to_pose, when: [timeout, no_progress], max_tries: 2}
   - kind: unplug
     gains:
       # Table I gives BO9 no stiffness. K_z = 0: a z spring would pull the plug back towards

@@ -174,7 +174,7 @@ def test_a_run_made_to_miss_is_recovered_and_completes(tmp_path: Path) -> None:
         recipe, text, "A", Method.ORACLE, 1, log, policy_factory=lambda truth: _MissesTheHole(truth, 1)
     )
     (rec,) = _events(log, EventKind.RECOVERY)
-    assert (rec["from_bo"], rec["to_bo"], rec["try"]) == ("insert", "find_hole", 1)
+    assert (rec["from_bo"], rec["to_bo"], rec["try"]) == ("insert", "move_to_pose", 1)
     assert rec["reason"] == "no_progress"
     assert result.success is False and result.reason == "premature_transition"  # strict: the paper's verdict
     assert result.completed is True and result.recoveries == 1
@@ -201,7 +201,7 @@ def test_recoveries_used_up_end_the_run_with_a_clear_reason(tmp_path: Path) -> N
     assert [e["try"] for e in _events(log, EventKind.RECOVERY)] == [1, 2]
     assert result.success is False and result.completed is False
     assert result.reason == "premature_transition"
-    assert "2 recoveries to find_hole used up" in result.detail
+    assert "2 recoveries to move_to_pose used up" in result.detail
 
 
 def test_recovery_off_keeps_the_strict_run(tmp_path: Path) -> None:
