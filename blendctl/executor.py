@@ -563,7 +563,11 @@ def run_trial(
     log_row = _LogRow(seq.n_bos)
     with (
         _InterruptLatch() as interrupt,
-        RunLogWriter(log_path, metadata, fields, step_schema_name=schema) as log,
+        # log time: the wall-clock start plus simulated time, so a viewer shows when the run was
+        # made; /step's stamps and the events' t_s stay simulated (the reader, the golden runs)
+        RunLogWriter(
+            log_path, metadata, fields, step_schema_name=schema, log_time_origin_ns=time.time_ns()
+        ) as log,
         _no_collections(),
     ):
         views = (

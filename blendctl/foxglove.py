@@ -20,13 +20,23 @@ topic                     schema (encoding)                      content
 ``/detector``             ``blendctl_msgs/msg/Detector`` (CDR)    y_hat, its moving average, delta
 ``/blend``                ``blendctl_msgs/msg/Blend`` (CDR)       w_BO of (16)-(19) per BO, the current
                                                                  BO, E_tank of (25) and the valve rho
-``/robot_description``    ``std_msgs/msg/String`` (CDR), once     the URDF pinocchio loads
-``/scene``                ``foxglove.SceneUpdate`` (protobuf),    the fixture and the tool as
-                          once                                   primitives, locked to their frames
+``/robot_description``    ``std_msgs/msg/String`` (CDR), once     the URDF pinocchio loads, its meshes
+                                                                 named ``package://example-robot-data/``
+``/scene``                ``foxglove.SceneUpdate`` (protobuf),    the arm's links as embedded meshes,
+                          once                                   the fixture and the tool as
+                                                                 primitives, locked to their frames
 ========================  =====================================  =====================================
 
 The URDF is also stored as the attachment ``robot_description.urdf``. Wrenches are expressed in the
-base frame (``world``) about the tool tip, as ``/step`` logs them.
+base frame (``world``) about the tool tip, as ``/step`` logs them. Every message is stamped with
+its log time, the writer's origin plus the simulated time (:mod:`blendctl.runlog`), so that the
+frames of ``/tf`` are found at the time Foxglove plays.
+
+The arm is drawn from the log alone, on any machine: each link of the URDF that has a mesh is one
+``/scene`` entity in that link's frame (which ``/tf`` moves), holding the mesh as glTF binary
+(:data:`ARM_MESH_ELEMENT`, :func:`link_meshes`). The URDF names its meshes by ``package://``
+names, which Foxglove cannot fetch without ROS; its own layer is therefore left out of the shipped
+layouts (:mod:`blendctl.foxglove_layout`).
 
 The per-step messages have a fixed layout (every string and sequence length is known when the log
 opens), so each is built once (:class:`CdrLayout`) as its constant bytes around slots for the
@@ -39,9 +49,11 @@ serializer and reads every topic with ``mcap-ros2-support`` and ``mcap-protobuf-
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import struct
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -50,7 +62,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME
+from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME, portable_urdf
 from blendctl.state import F64
 from blendctl.step_record import step_fields, step_starts
 from blendctl.vocabulary import PQM_NAMES
@@ -61,7 +73,15 @@ if TYPE_CHECKING:
     from blendctl.sim.fixtures.base import FixturePose
     from blendctl.sim.scene import World
 
-__all__ = ["VIEW_EVERY_N_STEPS", "WORLD_FRAME", "CdrLayout", "FoxgloveViews", "Msgdefs"]
+__all__ = [
+    "VIEW_EVERY_N_STEPS",
+    "WORLD_FRAME",
+    "CdrLayout",
+    "FoxgloveViews",
+    "LinkMesh",
+    "Msgdefs",
+    "link_meshes",
+]
 
 VIEW_EVERY_N_STEPS = 20
 """Control steps between two messages of each Foxglove topic (50 Hz at 1 kHz)."""
@@ -77,6 +97,19 @@ FIXTURE_BELIEVED_FRAME = "fixture_believed"
 
 URDF_ATTACHMENT = "robot_description.urdf"
 """Name of the MCAP attachment holding the URDF."""
+
+ARM_MESH_ELEMENT = "collision"
+"""Which meshes of the URDF draw the arm in ``/scene``: ``collision`` (example-robot-data's STL
+hulls, 2100 triangles for the eight links: 47 KB as glTF binary, about 26 KB of a log after zstd)
+rather than ``visual`` (its COLLADA files, 140 000 triangles with colours: about 3.8 MB
+compressed, more than a touch run's whole log)."""
+
+ARM_MEDIA_TYPE = "model/gltf-binary"
+"""Media type of the arm's meshes in ``/scene``: glTF binary, which Foxglove turns from glTF's
+y-up to its z-up whatever its mesh settings (an STL's turn depends on a viewer setting)."""
+
+ARM_RGBA = (0.92, 0.92, 0.92, 1.0)
+"""Colour of the arm's links in ``/scene`` (the Panda's white)."""
 
 _SEP = "=" * 80 + "\n"
 _HEADER = "builtin_interfaces/Time stamp\nstring frame_id\n"
@@ -357,6 +390,7 @@ class FoxgloveViews:
         model = dyn.model
         urdf_xml = dyn.urdf_xml
         self._every = int(every_n_steps)
+        self._origin_ns = log.log_time_origin_ns
         self._wait = 0  # steps until the next views: the first step has them
         self._fixture_body = world.model.body(world.fixture.frame_body).id
         base = model.frames[1].name  # the URDF's root link
@@ -422,9 +456,10 @@ class FoxgloveViews:
         )
         self._ch_blend = log.add_channel("/blend", "blendctl_msgs/msg/Blend", ros, Msgdefs.BLEND, "cdr")
         desc = log.add_channel("/robot_description", "std_msgs/msg/String", ros, Msgdefs.STRING, "cdr")
-        log.attach(URDF_ATTACHMENT, "application/xml", urdf_xml.encode())
-        log.message(desc, 0.0, string_message(urdf_xml))
-        scene_schema, scene = _scene(world, believed)
+        urdf_logged = portable_urdf(urdf_xml)
+        log.attach(URDF_ATTACHMENT, "application/xml", urdf_logged.encode())
+        log.message(desc, 0.0, string_message(urdf_logged))
+        scene_schema, scene = _scene(world, believed, urdf_xml)
         scene_ch = log.add_channel("/scene", "foxglove.SceneUpdate", "protobuf", scene_schema, "protobuf")
         log.message(scene_ch, 0.0, scene)
 
@@ -442,7 +477,7 @@ class FoxgloveViews:
 
     def _write(self, t_s: float, row: F64) -> None:
         """This step's message on every topic, in one order (the log's bytes depend on it)."""
-        t_ns = round(t_s * 1e9)
+        t_ns = self._origin_ns + round(t_s * 1e9)  # log time, which the stamps carry too
         stamp = _STAMP.pack(*divmod(t_ns, 1_000_000_000))
         # every number of the views as bytes, one gather per type; the messages slice them
         f8 = row.take(self._f8_index).astype("<f8", copy=False).tobytes()
@@ -532,12 +567,96 @@ def tip_frame_chain(links: Sequence[tuple[str, str]]) -> list[str]:
 _GEOM_TYPES = mujoco.mjtGeom
 
 
-def _scene(world: World, believed: FixturePose) -> tuple[str | bytes, bytes]:
+@dataclass(frozen=True)
+class LinkMesh:
+    """One mesh of a URDF link: its file and where it sits in the link's frame."""
+
+    link: str
+    """The link, whose frame ``/tf`` places."""
+    path: str
+    """The mesh file, as the URDF names it."""
+    position_m: tuple[float, float, float]
+    """The mesh's origin in the link's frame [m]."""
+    quaternion_xyzw: tuple[float, float, float, float]
+    """The mesh's orientation in the link's frame."""
+    scale: tuple[float, float, float]
+    """The mesh's scale along its axes [-]."""
+
+
+def link_meshes(urdf_xml: str, element: str = ARM_MESH_ELEMENT) -> list[LinkMesh]:
+    """Every ``<element>`` mesh of the links of ``urdf_xml`` (``visual`` or ``collision``), in order."""
+    out = []
+    for link in ET.fromstring(urdf_xml).iter("link"):
+        for part in link.findall(element):
+            mesh = part.find("geometry/mesh")
+            if mesh is None:
+                continue
+            origin = part.find("origin")
+            xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+            rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+            x, y, z, w = pin.Quaternion(pin.rpy.rpyToMatrix(*rpy)).coeffs().tolist()
+            sx, sy, sz = (float(v) for v in mesh.get("scale", "1 1 1").split())
+            out.append(
+                LinkMesh(
+                    str(link.get("name")),
+                    str(mesh.get("filename")),
+                    (xyz[0], xyz[1], xyz[2]),
+                    (x, y, z, w),
+                    (sx, sy, sz),
+                )
+            )
+    return out
+
+
+_Z_UP_TO_Y_UP = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
+"""A turn of -90 deg about x: a z-up mesh in glTF's y-up convention (a viewer turns it back)."""
+
+
+@functools.cache
+def glb_mesh(path: str) -> bytes:
+    """The mesh file at ``path`` (any format trimesh reads) as glTF binary, turned to glTF's y-up."""
+    import trimesh
+
+    mesh = trimesh.load(path, force="mesh")
+    if not isinstance(mesh, trimesh.Trimesh):
+        raise ValueError(f"{path}: not a triangle mesh")
+    mesh.apply_transform(_Z_UP_TO_Y_UP)
+    mesh.metadata = {}  # trimesh would write the file's name and header into the glTF's extras
+    glb = mesh.export(file_type="glb")
+    if not isinstance(glb, bytes):
+        raise TypeError(f"trimesh wrote {type(glb).__name__}, not the bytes of a glTF binary")
+    return glb
+
+
+def _arm_entities(update: Any, urdf_xml: str) -> None:
+    """One entity per link of ``urdf_xml`` with meshes, in its frame: the meshes as glTF binary."""
+    by_link: dict[str, list[LinkMesh]] = {}
+    for mesh in link_meshes(urdf_xml):
+        by_link.setdefault(mesh.link, []).append(mesh)
+    for link, meshes in by_link.items():
+        entity = update.entities.add()
+        entity.id, entity.frame_id, entity.frame_locked = f"arm/{link}", link, True
+        entity.metadata.add(key="what", value=f"the {ARM_MESH_ELEMENT} meshes of the URDF link {link}")
+        for mesh in meshes:
+            model = entity.models.add()
+            pose = model.pose
+            pose.position.x, pose.position.y, pose.position.z = mesh.position_m
+            o = pose.orientation
+            o.x, o.y, o.z, o.w = mesh.quaternion_xyzw
+            model.scale.x, model.scale.y, model.scale.z = mesh.scale
+            model.color.r, model.color.g, model.color.b, model.color.a = ARM_RGBA
+            model.override_color = True
+            model.media_type = ARM_MEDIA_TYPE
+            model.data = glb_mesh(mesh.path)
+
+
+def _scene(world: World, believed: FixturePose, urdf_xml: str) -> tuple[str | bytes, bytes]:
     """The ``/scene`` schema (a protobuf FileDescriptorSet) and its one ``SceneUpdate``.
 
-    Entities: the fixture at its true frame and, translucent, at the believed one; the geoms of
-    the fixture that stand on the world (pedestals) in the world; the tool at its tip. All
-    ``frame_locked``, so they move with their frames (a shifted fixture, the tool on the arm).
+    Entities: the arm's links (``urdf_xml``'s meshes, read from the files it names); the fixture
+    at its true frame and, translucent, at the believed one; the geoms of the fixture that stand
+    on the world (pedestals) in the world; the tool at its tip. All ``frame_locked``, so they move
+    with their frames (the links, a shifted fixture, the tool on the arm).
     """
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
     from mcap_protobuf.schema import build_file_descriptor_set
@@ -557,6 +676,7 @@ def _scene(world: World, believed: FixturePose) -> tuple[str | bytes, bytes]:
     standing = [g for g in sorted(world.fixture_geom_ids) if g not in fixture]
     tool = sorted(world.tool_geom_ids)
     update = SceneUpdate()
+    _arm_entities(update, urdf_xml)
     for entity_id, frame, body, geoms, alpha in (
         ("fixture", FIXTURE_TRUE_FRAME, frame_body, fixture, 1.0),
         ("fixture_believed", FIXTURE_BELIEVED_FRAME, frame_body, fixture, 0.25),

@@ -66,6 +66,14 @@ def platform_name() -> str:
     return platform.platform()
 
 
+def command_line() -> list[str]:
+    """The command that runs, ``sys.argv`` with the program by its name (``blendctl``, not the path
+    of a venv's script: a log names no file of the machine that wrote it but those asked for)."""
+    if not sys.argv:
+        return []
+    return [Path(sys.argv[0]).name, *sys.argv[1:]]
+
+
 def model_files(paths: Iterable[Path]) -> dict[str, dict[str, str]]:
     """Per model file name (``establish_contact.safetensors``), its absolute path and SHA-256."""
     return {p.name: {"path": str(p.resolve()), "sha256": sha256_file(p)} for p in paths}
@@ -83,7 +91,7 @@ def run_provenance(recipe_text: str, model_paths: Iterable[Path] = ()) -> dict[s
         "code_dirty": "unknown" if dirty is None else str(dirty).lower(),
         "versions": json.dumps(versions()),
         "platform": platform_name(),
-        "command_line": json.dumps(sys.argv),
+        "command_line": json.dumps(command_line()),
         "recipe_sha256": sha256_text(recipe_text),
         "models": json.dumps(model_files(model_paths)),
     }

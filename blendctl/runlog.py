@@ -32,9 +32,16 @@ One trial is one MCAP file holding:
 * ``/events``: JSON messages ``{"t_s": ..., "kind": ..., ...}`` (schema encoding
   ``jsonschema``, message encoding ``json``). The last event of a closed log is the outcome,
   of kind ``success``, ``failure``, ``interrupted`` or ``error``, with a ``reason``.
+* ``/log``: each event again as a ``foxglove.Log`` (protobuf), for Foxglove's Log panel: a
+  level (:data:`LOG_LEVELS`), the kind and data as one line of text, the name ``blendctl``.
 * a Metadata record named ``blendctl`` (string to string map) describing the trial.
 
-Log times and stamps are nanoseconds of simulated time, ``round(t_s * 1e9)``.
+Stamps inside the messages (``stamp_ns``, an event's ``t_s``) are simulated time,
+``round(t_s * 1e9)`` [ns]. A message's log time is that plus the writer's
+``log_time_origin_ns``: 0 by default (log time is simulated time), the wall-clock start of the run
+for a trial (:func:`~blendctl.executor.run_trial`), so that a viewer shows the date the run was
+made; the origin is then recorded in the metadata as :data:`LOG_TIME_ORIGIN_KEY`.
+:func:`read_run` works in simulated seconds either way.
 
 :class:`RunLogWriter` is cheap enough to call inside the control loop (rows are buffered in a
 preallocated array and handed to MCAP as one message per block: mcap's pure-Python
@@ -61,7 +68,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from blendctl.errors import LogError
-from blendctl.vocabulary import OUTCOMES, Outcome
+from blendctl.vocabulary import OUTCOMES, EventKind, Outcome
 
 STEP_TOPIC = "/step"
 """Topic of the step messages (batches of steps; one message per step in older logs)."""
@@ -84,6 +91,15 @@ _BATCH_SCHEMA_RE = re.compile(r"^blendctl_msgs/msg/Step(?:\d+Bo)?Batch$")
 _MSGDEF_SEPARATOR = "=" * 80
 """Line between a ``ros2msg`` definition and each of its dependencies (``MSG: <type>``)."""
 
+LOG_TOPIC = "/log"
+"""Topic of the events as ``foxglove.Log`` messages (Foxglove's Log panel)."""
+
+LOG_NAME = "blendctl"
+"""The ``name`` (the source) of every ``/log`` message."""
+
+LOG_TIME_ORIGIN_KEY = "log_time_origin_ns"
+"""Metadata key of the log time of simulated time 0 [ns since the Unix epoch], when not 0."""
+
 EVENT_SCHEMA_NAME = "blendctl_msgs/Event"
 """Name of the JSON schema of the event messages."""
 
@@ -100,7 +116,9 @@ CHUNK_SIZE_BYTES = 1024 * 1024
 """Target size of an MCAP chunk before zstd compression, bytes."""
 
 MAX_TIME_S = 1e9
-"""Upper bound on log times, seconds (MCAP log times are uint64 nanoseconds)."""
+"""Upper bound on simulated times, seconds (MCAP log times are uint64 nanoseconds)."""
+
+_MAX_TIME_NS = round(MAX_TIME_S * 1e9)
 
 _MCAP_MAGIC = b"\x89MCAP0\r\n"
 _FIELD_NAME_RE = re.compile(r"^[a-z](?:[a-z0-9]|_(?!_))*(?<!_)$")
@@ -115,6 +133,44 @@ _EVENT_JSON_SCHEMA = json.dumps(
         "additionalProperties": True,
     }
 ).encode()
+
+
+LOG_LEVELS: dict[str, str] = {
+    EventKind.TRUE_END: "DEBUG",  # the referee's truth, not something the robot knows
+    EventKind.RECOVERY: "WARNING",
+    EventKind.DISTURBANCE: "WARNING",
+    EventKind.DISTURBANCE_END: "WARNING",
+    Outcome.FAILURE: "ERROR",
+    Outcome.ERROR: "ERROR",
+    Outcome.INTERRUPTED: "WARNING",
+}
+"""``foxglove.Log`` level name of an event kind on ``/log``; every other kind is ``INFO``."""
+
+
+def log_text(kind: str, data: Mapping[str, Any]) -> str:
+    """An event as the one line of a ``/log`` message: its kind, then ``key=value`` (JSON values)."""
+    parts = [
+        f"{key}={json.dumps(value, allow_nan=False, separators=(',', ':'))}" for key, value in data.items()
+    ]
+    return " ".join([kind, *parts])
+
+
+class _LogMessages:
+    """Encodes the ``/log`` messages: one ``foxglove.Log`` protobuf class, imported once per writer."""
+
+    def __init__(self) -> None:
+        from foxglove_schemas_protobuf.Log_pb2 import Log
+        from mcap_protobuf.schema import build_file_descriptor_set
+
+        self._log = Log
+        self.schema = build_file_descriptor_set(Log).SerializeToString()
+
+    def encode(self, t_ns: int, kind: str, data: Mapping[str, Any]) -> bytes:
+        """The ``foxglove.Log`` of one event at log time ``t_ns``."""
+        msg = self._log(level=self._log.Level.Value(LOG_LEVELS.get(kind, "INFO")), name=LOG_NAME)
+        msg.message = log_text(kind, data)
+        msg.timestamp.seconds, msg.timestamp.nanos = divmod(t_ns, 1_000_000_000)
+        return msg.SerializeToString()
 
 
 @dataclass(frozen=True, slots=True)
@@ -203,6 +259,9 @@ class RunLogWriter:
         step_schema_name: ROS 2 type name of the step row, ``blendctl_msgs/msg/Step[<n>Bo]``;
             one name per field layout, so that a viewer never meets two definitions under one
             name. The ``/step`` schema is the batch of such rows, ``<step_schema_name>Batch``.
+        log_time_origin_ns: Log time of simulated time 0 [ns since the Unix epoch]; every message's
+            log time is it plus its simulated time. 0: log time is simulated time. Otherwise it is
+            recorded in the metadata as :data:`LOG_TIME_ORIGIN_KEY`.
 
     More channels (Foxglove's topics, :mod:`blendctl.foxglove`) are added with
     :meth:`add_channel` and written with :meth:`message`; :meth:`attach` stores a file.
@@ -227,6 +286,7 @@ class RunLogWriter:
         fields: dict[str, int],
         flush_rows: int = DEFAULT_FLUSH_ROWS,
         step_schema_name: str = STEP_SCHEMA_NAME,
+        log_time_origin_ns: int = 0,
     ) -> None:
         if not _STEP_SCHEMA_RE.match(step_schema_name):
             raise ValueError(f"step schema name {step_schema_name!r} is not blendctl_msgs/msg/Step[<n>Bo]")
@@ -245,6 +305,14 @@ class RunLogWriter:
                 raise TypeError(f"run log metadata must map str to str, got {key!r}: {val!r}")
         if int(flush_rows) < 1:
             raise ValueError(f"flush_rows must be >= 1, got {flush_rows!r}")
+        origin = int(log_time_origin_ns)
+        if not 0 <= origin < 2**64 - _MAX_TIME_NS:
+            raise ValueError(f"log_time_origin_ns must be in [0, 2**64 - {_MAX_TIME_NS}), got {origin!r}")
+        metadata = dict(metadata)
+        if origin:
+            if LOG_TIME_ORIGIN_KEY in metadata:
+                raise ValueError(f"metadata may not hold {LOG_TIME_ORIGIN_KEY!r}: the writer records it")
+            metadata[LOG_TIME_ORIGIN_KEY] = str(origin)
 
         self.path = Path(path)
         self.fields: dict[str, int] = {name: int(n) for name, n in fields.items()}
@@ -258,6 +326,9 @@ class RunLogWriter:
         self._n_steps = 0
         self._last_t_s = 0.0
         self._closed = False
+        self.log_time_origin_ns = origin
+        """Log time of simulated time 0 [ns]: a message's log time is it plus its simulated time."""
+        self._log_messages = _LogMessages()
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
@@ -273,6 +344,8 @@ class RunLogWriter:
             self._step_channel = self._writer.register_channel(STEP_TOPIC, "cdr", step_schema)
             event_schema = self._writer.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _EVENT_JSON_SCHEMA)
             self._event_channel = self._writer.register_channel(EVENTS_TOPIC, "json", event_schema)
+            log_schema = self._writer.register_schema("foxglove.Log", "protobuf", self._log_messages.schema)
+            self._log_channel = self._writer.register_channel(LOG_TOPIC, "protobuf", log_schema)
         except BaseException:
             self._closed = True
             self._file.close()
@@ -297,11 +370,12 @@ class RunLogWriter:
         return self._writer.register_channel(topic, message_encoding, schema_id)
 
     def message(self, channel: int, t_s: float, data: bytes) -> None:
-        """Write one encoded message on a channel of :meth:`add_channel` at ``t_s`` [s]."""
-        self.message_ns(channel, _time_ns(t_s, "message"), data)
+        """Write one encoded message on a channel of :meth:`add_channel` at simulated time ``t_s`` [s]."""
+        self.message_ns(channel, self.log_time_origin_ns + _time_ns(t_s, "message"), data)
 
     def message_ns(self, channel: int, t_ns: int, data: bytes) -> None:
-        """:meth:`message` at a log time in nanoseconds (the caller checked it).
+        """:meth:`message` at a log time in nanoseconds, :attr:`log_time_origin_ns` included (the
+        caller checked it).
 
         Buffered step rows are not flushed first: in the file such a message may precede the batch
         of steps of earlier log times (MCAP readers order by the chunk's message index;
@@ -312,8 +386,9 @@ class RunLogWriter:
         self._writer.add_message(channel, t_ns, data, t_ns)
 
     def attach(self, name: str, media_type: str, data: bytes) -> None:
-        """Store a file (e.g. the URDF) as an MCAP attachment, at log time 0."""
-        self._writer.add_attachment(0, 0, name, media_type, data)
+        """Store a file (e.g. the URDF) as an MCAP attachment, at the log time of simulated time 0."""
+        t_ns = self.log_time_origin_ns
+        self._writer.add_attachment(t_ns, t_ns, name, media_type, data)
 
     def step(self, t_s: float, row: np.ndarray) -> None:
         """Log one control step.
@@ -364,14 +439,14 @@ class RunLogWriter:
                 self._rows[:n].astype("<f4", copy=False).tobytes(),
             )
         )
-        t_ns = int(stamps_ns[0])
+        t_ns = self.log_time_origin_ns + int(stamps_ns[0])
         self._writer.add_message(self._step_channel, t_ns, payload, t_ns, self._n_steps & 0xFFFFFFFF)
         self._n_steps += n
         self._last_t_s = max(self._last_t_s, float(times_s.max()))
         self._n = 0
 
     def event(self, t_s: float, kind: str, **data: Any) -> None:
-        """Log an event ``{"t_s": t_s, "kind": kind, **data}`` on ``/events``.
+        """Log an event ``{"t_s": t_s, "kind": kind, **data}`` on ``/events``, and on ``/log``.
 
         Pending step rows are written first, so steps and events stay in time order. Values are
         made JSON-safe with :func:`json_safe` (numpy to lists and numbers, NaN/inf to null).
@@ -390,13 +465,17 @@ class RunLogWriter:
         self._write_event(t_s, kind, data)
 
     def _write_event(self, t_s: float, kind: str, data: Mapping[str, Any]) -> None:
-        """Flush pending steps, then write one event message."""
-        t_ns = _time_ns(t_s, f"event {kind!r}")
+        """Flush pending steps, then write one event message (``/events`` and ``/log``)."""
+        t_ns = self.log_time_origin_ns + _time_ns(t_s, f"event {kind!r}")
         self._flush_steps()
         payload = {"t_s": float(t_s), "kind": str(kind), **json_safe(dict(data))}
         payload["t_s"], payload["kind"] = float(t_s), str(kind)  # data cannot override them
         raw = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
         self._writer.add_message(self._event_channel, t_ns, raw, t_ns)
+        shown = {k: v for k, v in payload.items() if k != "kind"}  # t_s first: the simulated time
+        self._writer.add_message(
+            self._log_channel, t_ns, self._log_messages.encode(t_ns, str(kind), shown), t_ns
+        )
         self._last_t_s = max(self._last_t_s, float(t_s))
 
     def close(self, outcome: str, reason: str, *, t_s: float | None = None, **data: Any) -> None:
@@ -472,6 +551,11 @@ class RunLog:
     def n_steps(self) -> int:
         """Number of step records."""
         return int(self.t_s.shape[0])
+
+    @property
+    def log_time_origin_ns(self) -> int:
+        """Log time of simulated time 0 [ns since the Unix epoch]: 0 where log time is simulated time."""
+        return int(self.metadata.get(LOG_TIME_ORIGIN_KEY, "0"))
 
     @property
     def outcome(self) -> dict[str, Any] | None:

@@ -1,13 +1,19 @@
 """Foxglove's topics in a fresh run log, read with the standard decoders (not blendctl's reader).
 
-One real touch trial (MuJoCo, pinocchio, the oracle) with a 2 mm fixture shift is logged; its
-file is opened with ``mcap``'s reader and the ``mcap-ros2-support`` and ``mcap-protobuf-support``
-decoders, as Foxglove and other MCAP tools would.
+One real touch trial (MuJoCo, pinocchio, the oracle) with a 2 mm fixture shift is logged, as the
+CLI would (its command line names the venv's ``blendctl`` script); its file is opened with
+``mcap``'s reader and the ``mcap-ros2-support`` and ``mcap-protobuf-support`` decoders, as
+Foxglove and other MCAP tools would. The arm's meshes are found in the log alone, and no string
+of the file names a path of the machine that wrote it.
 """
 
 from __future__ import annotations
 
 import json
+import struct
+import sys
+import time
+import xml.etree.ElementTree as ET
 from collections import defaultdict
 from pathlib import Path
 from typing import Any
@@ -16,7 +22,10 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 from mcap_ros2._dynamic import serialize_dynamic
 from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
@@ -40,9 +49,10 @@ from blendctl.foxglove import (
     _wrench_template,
     tip_frame_chain,
 )
+from blendctl.foxglove_layout import shipped_layouts
 from blendctl.recipe import parse_recipe, recipes_dir
 from blendctl.runlog import read_run
-from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME
+from blendctl.sim.robot import JOINT_NAMES, TIP_FRAME, panda_urdf_path
 from blendctl.vocabulary import PQM_NAMES, EventKind, Method
 
 REPO = Path(__file__).resolve().parent.parent
@@ -57,6 +67,7 @@ TOPICS = {
     "/blend": "blendctl_msgs/msg/Blend",
     "/robot_description": "std_msgs/msg/String",
     "/scene": "foxglove.SceneUpdate",
+    "/log": "foxglove.Log",
 }
 
 
@@ -67,7 +78,13 @@ def logged(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     data["simulation"]["disturbances"] = [SHIFT]
     text = yaml.safe_dump(data, sort_keys=False)
     log = tmp_path_factory.mktemp("foxglove") / "touch.mcap"
-    run_trial(parse_recipe(text, "touch.yaml"), text, "A", Method.ORACLE, 1, log)
+    argv = sys.argv
+    sys.argv = [str(Path(sys.prefix) / "bin" / "blendctl"), "run", "touch", "--pos", "A"]  # as the CLI's
+    started_ns = time.time_ns()
+    try:
+        run_trial(parse_recipe(text, "touch.yaml"), text, "A", Method.ORACLE, 1, log)
+    finally:
+        sys.argv = argv
     messages: dict[str, list[tuple[int, Any]]] = defaultdict(list)
     raw: dict[str, list[bytes]] = defaultdict(list)
     with open(log, "rb") as fh:
@@ -87,7 +104,14 @@ def logged(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "schemas": schemas,
         "attachments": attachments,
         "run": read_run(log),
+        "started_ns": started_ns,
     }
+
+
+def _step_index(logged: dict[str, Any], t_ns: int) -> int:
+    """The ``/step`` row of a Foxglove message at log time ``t_ns`` (the run's origin taken off)."""
+    run = logged["run"]
+    return int(np.searchsorted(run.t_s, (t_ns - run.log_time_origin_ns) / 1e9 - 1e-9))
 
 
 def _transforms(decoded: Any) -> dict[str, tuple[str, pin.SE3]]:
@@ -120,6 +144,7 @@ def test_every_topic_decodes_with_the_standard_decoders_at_50_hz(logged: dict[st
         assert len(times) == expected, topic
         np.testing.assert_allclose(np.diff(times), VIEW_EVERY_N_STEPS * 1e6)  # 20 ms in ns
     assert len(messages["/scene"]) == len(messages["/robot_description"]) == 1
+    assert len(messages["/log"]) == len(run.events)
 
 
 def test_joint_states_name_the_panda_joints_and_carry_the_logged_q(logged: dict[str, Any]) -> None:
@@ -127,7 +152,7 @@ def test_joint_states_name_the_panda_joints_and_carry_the_logged_q(logged: dict[
     for t_ns, msg in logged["messages"]["/joint_states"][::25]:
         assert tuple(msg.name) == JOINT_NAMES
         assert msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec == t_ns
-        k = int(np.searchsorted(run.t_s, t_ns / 1e9 - 1e-9))
+        k = _step_index(logged, t_ns)
         np.testing.assert_allclose(msg.position, run.fields["q"][k], atol=1e-6)  # /step is float32
         np.testing.assert_allclose(msg.effort, run.fields["tau"][k], rtol=1e-6, atol=1e-5)
 
@@ -184,7 +209,7 @@ def test_the_scene_draws_the_fixture_and_the_tool_locked_to_logged_frames(logged
 def test_pqms_and_detector_have_named_fields_equal_to_the_step_record(logged: dict[str, Any]) -> None:
     run = logged["run"]
     t_ns, pqm = logged["messages"]["/pqm"][10]
-    k = int(np.searchsorted(run.t_s, t_ns / 1e9 - 1e-9))
+    k = _step_index(logged, t_ns)
     np.testing.assert_array_equal([getattr(pqm, name) for name in PQM_NAMES], run.fields["pqm"][k])
     _, det = logged["messages"]["/detector"][10]
     assert {"y_hat", "moving_average", "threshold"} <= set(dir(det))
@@ -195,7 +220,7 @@ def test_blend_carries_the_weights_the_bo_and_the_tank_of_the_step_record(logged
     n_bos = run.fields["weights"].shape[1]
     actives = set()
     for t_ns, blend in logged["messages"]["/blend"]:
-        k = int(np.searchsorted(run.t_s, t_ns / 1e9 - 1e-9))
+        k = _step_index(logged, t_ns)
         assert len(blend.weights) == n_bos
         np.testing.assert_array_equal(np.array(blend.weights, dtype=np.float32), run.fields["weights"][k])
         np.testing.assert_array_equal(
@@ -239,7 +264,7 @@ CDR_MSGDEFS = {
 
 def test_every_cdr_message_of_the_log_is_what_the_ros2_serializer_writes(logged: dict[str, Any]) -> None:
     # the fixed-layout messages of a real run, byte for byte, re-encoded from their decoded fields
-    assert set(CDR_MSGDEFS) == set(TOPICS) - {"/scene"}
+    assert set(CDR_MSGDEFS) == set(TOPICS) - {"/scene", "/log"}
     for topic, msgdef in CDR_MSGDEFS.items():
         encode = _ros2_encoder(TOPICS[topic], msgdef)
         decoded, raw = logged["messages"][topic], logged["raw"][topic]
@@ -331,10 +356,26 @@ def _resolve(message: Any, path: str) -> Any:
     return value
 
 
-def test_the_shipped_layout_reads_topics_and_fields_the_log_has(logged: dict[str, Any]) -> None:
-    layout = json.loads((REPO / "docs" / "foxglove" / "blendctl.json").read_text(encoding="utf-8"))
-    panels = layout["configById"]
-    paths = [p["value"] for cfg in panels.values() for p in cfg.get("paths", [])]
+def _layout_paths(layout: dict[str, Any]) -> list[str]:
+    return [p["value"] for cfg in layout["configById"].values() for p in cfg.get("paths", [])]
+
+
+def test_the_committed_layouts_are_the_generated_ones_one_per_shipped_process() -> None:
+    folder = REPO / "docs" / "foxglove"
+    committed = {p.name: p.read_text(encoding="utf-8") for p in folder.glob("*.json")}
+    assert committed == shipped_layouts(), "stale layouts: python -m blendctl.foxglove_layout"
+    assert set(committed) == {f"{p.stem}.json" for p in recipes_dir().glob("*.yaml")}
+    for name, text in committed.items():
+        recipe = parse_recipe(
+            (recipes_dir() / name.replace(".json", ".yaml")).read_text(encoding="utf-8"), name
+        )
+        paths = [p for p in _layout_paths(json.loads(text)) if p.startswith("/blend.weights")]
+        assert paths == [f"/blend.weights[{i}]" for i in range(len(recipe.bos))], name  # one line per BO
+
+
+def test_the_touch_layout_reads_topics_and_fields_the_log_has(logged: dict[str, Any]) -> None:
+    layout = json.loads((REPO / "docs" / "foxglove" / "touch.json").read_text(encoding="utf-8"))
+    panels, paths = layout["configById"], _layout_paths(layout)
     assert any("weights" in p for p in paths) and any("tank" in p for p in paths)
     assert any("/detector" in p for p in paths) and any("/wrench/estimated" in p for p in paths)
     assert not [p for p in paths if p.startswith("/step")]  # batches of steps: no time series to plot
@@ -343,16 +384,124 @@ def test_the_shipped_layout_reads_topics_and_fields_the_log_has(logged: dict[str
         first: dict[str, Any] = {"/events": None}  # JSON: Foxglove reads it as is
         for _, channel, _, decoded in reader.iter_decoded_messages(topics=[*TOPICS, "/step"]):
             first.setdefault(channel.topic, decoded)
-    n_bos = logged["run"].fields["weights"].shape[1]
-    for path in paths:
+    for path in paths:  # every line of every plot has a number (NaN: the oracle has no detector)
         topic, _, field = path.partition(".")
         assert topic in first, path
-        if "weights[" in field and int(field.split("[")[1].rstrip("]")) >= n_bos:
-            continue  # a process with fewer BOs than the layout plots
         assert np.isfinite(float(_resolve(first[topic], field))) or "detector" in topic, path
-    (urdf,) = [cfg["layers"]["panda"] for cfg in panels.values() if "layers" in cfg]
-    assert urdf["layerId"] == "foxglove.Urdf" and urdf["topic"] in first
+    (three_d,) = [cfg for cfg in panels.values() if "layers" in cfg]
+    assert not [layer for layer in three_d["layers"].values() if layer["layerId"] == "foxglove.Urdf"]
+    assert three_d["topics"]["/scene"]["visible"] and "/scene" in first
+    assert (
+        panels["RosOut!log"]["topicToRender"] == "/log" and logged["schemas"]["/log"].name == "foxglove.Log"
+    )
     assert panels["RawMessages!events"]["topicPath"] in first
+
+
+def _glb(data: bytes) -> tuple[dict[str, Any], bytes]:
+    """A glTF binary's JSON and its binary chunk, by the glTF 2.0 container layout."""
+    magic, version, length = struct.unpack_from("<4sII", data)
+    assert (magic, version, length) == (b"glTF", 2, len(data))
+    json_len, json_type = struct.unpack_from("<I4s", data, 12)
+    assert json_type == b"JSON"
+    gltf = json.loads(data[20 : 20 + json_len])
+    bin_len, bin_type = struct.unpack_from("<I4s", data, 20 + json_len)
+    assert bin_type == b"BIN\x00"
+    return gltf, data[28 + json_len : 28 + json_len + bin_len]
+
+
+def _stl_bounds(path: Path) -> np.ndarray:
+    """(2, 3) min and max corner of a binary STL's vertices [m]."""
+    raw = path.read_bytes()
+    (n,) = struct.unpack_from("<I", raw, 80)
+    records = np.frombuffer(
+        raw, dtype=np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")]), count=n, offset=84
+    )
+    vertices = records["v"].reshape(-1, 3)
+    return np.stack([vertices.min(axis=0), vertices.max(axis=0)])
+
+
+def test_every_mesh_the_arm_needs_is_inside_the_log(logged: dict[str, Any]) -> None:
+    # Foxglove's view of it: the URDF attachment names the links and their meshes (never a file of
+    # this machine), /scene holds each link's meshes as glTF binary in the link's /tf frame
+    urdf = ET.fromstring(logged["attachments"][URDF_ATTACHMENT].data)
+    needed = {
+        link.get("name"): [m.get("filename") for m in link.iterfind("collision/geometry/mesh")]
+        for link in urdf.iter("link")
+        if link.find("visual/geometry/mesh") is not None or link.find("collision/geometry/mesh") is not None
+    }
+    assert set(needed) == {f"panda_link{i}" for i in range(8)}  # the gripper is off; link8 has no mesh
+    assert all(name.startswith("package://example-robot-data/") for m in needed.values() for name in m)
+    ((_, scene),) = logged["messages"]["/scene"]
+    frames = set(_transforms(logged["messages"]["/tf"][0][1]))
+    drawn = {e.frame_id: e for e in scene.entities if e.models}
+    assert set(drawn) == set(needed) <= frames
+    share = panda_urdf_path().parents[4]  # the installed package: here only to check the copies
+    for link, files in needed.items():
+        entity = drawn[link]
+        assert entity.frame_locked and len(entity.models) == len(files) == 1
+        (model,) = entity.models
+        assert model.url == "" and model.media_type == "model/gltf-binary" and model.override_color
+        gltf, blob = _glb(model.data)
+        (mesh,) = gltf["meshes"]
+        (primitive,) = mesh["primitives"]
+        positions = gltf["accessors"][primitive["attributes"]["POSITION"]]
+        assert positions["count"] > 0 and gltf["buffers"][0]["byteLength"] == len(blob)
+        # glTF is y-up: Foxglove turns it by +90 deg about x, which maps (x, y, z) to (x, -z, y)
+        lo, hi = np.array(positions["min"]), np.array(positions["max"])
+        bounds = np.array([[lo[0], -hi[2], lo[1]], [hi[0], -lo[2], hi[1]]])
+        stl = share / files[0].removeprefix("package://")
+        np.testing.assert_allclose(bounds, _stl_bounds(stl), atol=1e-6)
+
+
+def _strings_of_the_file(path: Path) -> bytes:
+    """Every byte a reader sees in an MCAP file: messages, attachments, metadata, schemas, channels."""
+    parts: list[bytes] = []
+    with path.open("rb") as fh:
+        for record in StreamReader(fh).records:  # chunks decompressed
+            if isinstance(record, Message):
+                parts.append(record.data)
+            elif isinstance(record, Attachment):
+                parts += [record.name.encode(), record.media_type.encode(), record.data]
+            elif isinstance(record, Metadata):
+                parts += [f"{k}={v}".encode() for k, v in record.metadata.items()]
+            elif isinstance(record, Schema):
+                parts += [record.name.encode(), record.data]
+            elif isinstance(record, Channel):
+                parts += [record.topic.encode(), json.dumps(record.metadata).encode()]
+    return b"\n".join(parts)
+
+
+def test_no_string_of_the_log_names_a_path_of_the_machine_that_wrote_it(logged: dict[str, Any]) -> None:
+    content = _strings_of_the_file(logged["path"])
+    assert b"recipe_yaml=" in content and b"panda_link0" in content  # the metadata and the URDF are read
+    roots = {sys.prefix, str(Path(sys.prefix).resolve()), str(REPO), str(logged["path"].parent)}
+    for needle in [*roots, "site-packages", "dist-packages", "cmeel.prefix"]:
+        assert needle.encode() not in content, needle
+
+
+def test_the_log_topic_carries_every_event_at_its_log_time(logged: dict[str, Any]) -> None:
+    run, logs = logged["run"], logged["messages"]["/log"]
+    origin = run.log_time_origin_ns
+    assert [msg.message.split(" ")[0] for _, msg in logs] == [e["kind"] for e in run.events]
+    for (t_ns, msg), event in zip(logs, run.events, strict=True):
+        assert (
+            t_ns == origin + round(event["t_s"] * 1e9) == msg.timestamp.seconds * 10**9 + msg.timestamp.nanos
+        )
+        assert msg.name == "blendctl" and f"t_s={event['t_s']!r}" in msg.message
+    levels = {
+        event["kind"]: Log.Level.Name(msg.level) for (_, msg), event in zip(logs, run.events, strict=True)
+    }
+    assert levels["bo_start"] == levels["success"] == "INFO" and levels["true_end"] == "DEBUG"
+
+
+def test_log_time_is_the_wall_clock_start_plus_the_simulated_time(logged: dict[str, Any]) -> None:
+    run = logged["run"]
+    origin = run.log_time_origin_ns
+    assert logged["started_ns"] <= origin <= time.time_ns()  # the run's start: Foxglove shows its date
+    with open(logged["path"], "rb") as fh:
+        stats = make_reader(fh).get_summary().statistics
+    assert stats.message_start_time == origin and run.t_s[0] == 0.0  # the reader stays in simulated s
+    assert stats.message_end_time == origin + round(run.events[-1]["t_s"] * 1e9)
 
 
 def _poses(turns: _RevoluteTurns, angles: np.ndarray) -> np.ndarray:

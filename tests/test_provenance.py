@@ -95,7 +95,7 @@ def test_a_learned_runs_log_says_what_produced_it(runs: dict[str, Path], short_t
         "numba": numba.__version__,
     }
     assert meta["platform"] == platform.platform()
-    assert json.loads(meta["command_line"]) == sys.argv
+    assert json.loads(meta["command_line"]) == [Path(sys.argv[0]).name, *sys.argv[1:]]
     digest = hashlib.sha256(short_touch[1].encode("utf-8")).hexdigest()
     assert meta["recipe_sha256"] == digest == hashlib.sha256(meta["recipe_yaml"].encode()).hexdigest()
     models = json.loads(meta["models"])

@@ -4,22 +4,29 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 
 from blendctl.errors import LogError
 from blendctl.runlog import (
     CDR_HEADER,
     DEFAULT_FLUSH_ROWS,
+    LOG_NAME,
+    LOG_TIME_ORIGIN_KEY,
+    LOG_TOPIC,
     STEP_SCHEMA_NAME,
     RunLog,
     RunLogWriter,
     json_safe,
+    log_text,
     parse_step_batch_msgdef,
     parse_step_msgdef,
     read_run,
@@ -188,9 +195,68 @@ def test_events_order_content_and_interleaving(tmp_path: Path) -> None:
     with path.open("rb") as f:  # step batches and events are in log-time order in the file
         times = [r.log_time for r in StreamReader(f).records if isinstance(r, Message)]
     batches = [m.log_time for m in _step_messages(path)]
-    assert len(times) == len(batches) + 4 and times == sorted(times)
+    assert len(times) == len(batches) + 2 * 4 and times == sorted(times)  # each event on /events and /log
     # flushed by the events after steps 10, 250, 251, by a full buffer and by the close
     assert batches == [round(t * 1e6) for t in (1, 12, 212, 252, 253, 453)]
+
+
+def _log_messages(path: Path) -> list[tuple[int, Any]]:
+    """(log time, decoded foxglove.Log) of ``/log``, with the protobuf decoder alone."""
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[ProtobufDecoders()])
+        return [(m.log_time, d) for _, _, m, d in reader.iter_decoded_messages(topics=[LOG_TOPIC])]
+
+
+def test_every_event_is_also_a_foxglove_log_message(tmp_path: Path) -> None:
+    path = tmp_path / "run.mcap"
+    with RunLogWriter(path, META, FIELDS) as log:
+        log.step(0.0, np.zeros(WIDTH, np.float32))
+        log.event(0.25, "bo_start", index=0, bo="approach")
+        log.event(0.5, "true_end", index=0, bo="approach")
+        log.event(0.75, "recovery", src=1, dst=0, reason="bo_timeout")
+        log.close("failure", "bo_timeout", t_s=1.0)
+    logs, run = _log_messages(path), read_run(path)
+    assert len(logs) == len(run.events) == 4
+    levels = [Log.Level.Name(msg.level) for _, msg in logs]
+    assert levels == ["INFO", "DEBUG", "WARNING", "ERROR"]
+    for (t_ns, msg), event in zip(logs, run.events, strict=True):
+        assert t_ns == round(event["t_s"] * 1e9) == msg.timestamp.seconds * 10**9 + msg.timestamp.nanos
+        assert msg.name == LOG_NAME and msg.message.startswith(event["kind"] + " ")
+        shown = {k: v for k, v in event.items() if k != "kind"}
+        assert msg.message == log_text(event["kind"], shown)
+    assert logs[0][1].message == 'bo_start t_s=0.25 index=0 bo="approach"'
+
+
+def test_a_log_time_origin_moves_log_times_not_the_simulated_times(tmp_path: Path) -> None:
+    origin = 1_798_000_000_123_456_789  # 2026-12-23, ns since the epoch
+    rows = _rows(450)
+    logs = {}
+    for name, at in (("sim", 0), ("wall", origin)):
+        logs[name] = tmp_path / f"{name}.mcap"
+        with RunLogWriter(logs[name], META, FIELDS, log_time_origin_ns=at) as log:
+            for k, row in enumerate(rows):
+                log.step(k * DT_S, row)
+                if k == 300:
+                    log.event(k * DT_S, "bo_start", index=1)
+            log.close("success", "done")
+    sim, wall = read_run(logs["sim"]), read_run(logs["wall"])
+    assert sim.metadata == META and sim.log_time_origin_ns == 0
+    assert wall.metadata == {**META, LOG_TIME_ORIGIN_KEY: str(origin)} and wall.log_time_origin_ns == origin
+    assert np.array_equal(sim.t_s, wall.t_s) and sim.events == wall.events
+    assert all(_same_bits(sim.fields[f], wall.fields[f]) for f in FIELDS)
+    for a, b in zip(_step_messages(logs["sim"]), _step_messages(logs["wall"]), strict=True):
+        assert b.log_time == a.log_time + origin and a.data == b.data  # stamps inside stay simulated
+    assert [t + origin for t, _ in _log_messages(logs["sim"])] == [t for t, _ in _log_messages(logs["wall"])]
+    with logs["wall"].open("rb") as f:
+        stats = make_reader(f).get_summary().statistics
+    assert stats.message_start_time == origin and stats.message_end_time == origin + round(449 * DT_S * 1e9)
+
+
+def test_the_log_time_origin_is_the_writers_entry(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match=LOG_TIME_ORIGIN_KEY):
+        RunLogWriter(tmp_path / "a.mcap", {LOG_TIME_ORIGIN_KEY: "1"}, FIELDS, log_time_origin_ns=5)
+    with pytest.raises(ValueError, match="log_time_origin_ns"):
+        RunLogWriter(tmp_path / "b.mcap", META, FIELDS, log_time_origin_ns=-1)
 
 
 def test_nan_and_numpy_in_event_payload(tmp_path: Path) -> None:

@@ -7,8 +7,10 @@ Both simulators load the *same* string, so kinematics and inertia agree to round
   be ignored by pinocchio;
 * a ``tool`` link carrying the tool's inertia and a massless ``tool_tip`` link are appended
   on ``panda_link8`` (the flange);
-* ``package://`` mesh paths are rewritten to the installed files, and a ``<mujoco>`` block
-  keeps the frames (``fusestatic="false"``) and drops visual geoms.
+* ``package://`` mesh paths are rewritten to the installed files (MuJoCo reads the collision
+  meshes), and a ``<mujoco>`` block keeps the frames (``fusestatic="false"``) and drops visual
+  geoms. :func:`portable_urdf` writes them back as ``package://`` names for a log, which must
+  not name the files of the machine that wrote it.
 
 The URDF joint damping (0.003) is dropped in MuJoCo so the only joint torques are the
 motors, gravity, Coriolis and contacts; this is what the torque-based f_ext observer models.
@@ -46,9 +48,28 @@ def panda_urdf_path() -> Path:
     raise ModelError("example-robot-data is installed but ships no panda_description/urdf/panda.urdf")
 
 
+PACKAGE_SCHEME = "package://"
+"""How the URDF of ``example-robot-data`` names its meshes: ``package://example-robot-data/...``."""
+
+
 def _package_root(urdf: Path) -> Path:
     # package://example-robot-data/robots/... -> <share>/example-robot-data/robots/...
     return urdf.parents[4]
+
+
+def portable_urdf(urdf_xml: str) -> str:
+    """``urdf_xml`` (:func:`panda_urdf_with_tool`) with its mesh paths as ``package://`` names again.
+
+    A ROS tool resolves them where ``example-robot-data`` is on its package path; pinocchio's
+    ``buildModelFromXML`` needs no mesh at all.
+    """
+    share = str(_package_root(panda_urdf_path())) + "/"
+    root = ET.fromstring(urdf_xml)
+    for mesh in root.iter("mesh"):
+        fname = mesh.get("filename", "")
+        if fname.startswith(share):
+            mesh.set("filename", PACKAGE_SCHEME + fname.removeprefix(share))
+    return ET.tostring(root, encoding="unicode")
 
 
 def panda_urdf_with_tool(tool: Tool) -> str:
@@ -68,8 +89,8 @@ def panda_urdf_with_tool(tool: Tool) -> str:
     share = _package_root(urdf)
     for mesh in root.iter("mesh"):
         fname = mesh.get("filename", "")
-        if fname.startswith("package://"):
-            mesh.set("filename", str(share / fname.removeprefix("package://")))
+        if fname.startswith(PACKAGE_SCHEME):
+            mesh.set("filename", str(share / fname.removeprefix(PACKAGE_SCHEME)))
 
     ixx, iyy, izz = tool.inertia_about_com()
     com = " ".join(repr(float(c)) for c in tool.com_in_flange_m)
