@@ -56,6 +56,7 @@ import struct
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import mujoco
@@ -99,10 +100,10 @@ URDF_ATTACHMENT = "robot_description.urdf"
 """Name of the MCAP attachment holding the URDF."""
 
 ARM_MESH_ELEMENT = "collision"
-"""Which meshes of the URDF draw the arm in ``/scene``: ``collision`` (example-robot-data's STL
-hulls, 2100 triangles for the eight links: 47 KB as glTF binary, about 26 KB of a log after zstd)
-rather than ``visual`` (its COLLADA files, 140 000 triangles with colours: about 3.8 MB
-compressed, more than a touch run's whole log)."""
+"""Which meshes of the URDF draw the arm in ``/scene``: ``collision``, example-robot-data's STL
+hulls (2100 triangles for the eight links: 44 KB as glTF binary, 22 KB zstd-compressed; a touch
+log grows 16 KB, 1 %), rather than ``visual``, its COLLADA files (127 000 triangles with colours:
+3.8 MB compressed, more than a whole touch log)."""
 
 ARM_MEDIA_TYPE = "model/gltf-binary"
 """Media type of the arm's meshes in ``/scene``: glTF binary, which Foxglove turns from glTF's
@@ -608,24 +609,76 @@ def link_meshes(urdf_xml: str, element: str = ARM_MESH_ELEMENT) -> list[LinkMesh
     return out
 
 
-_Z_UP_TO_Y_UP = np.array([[1.0, 0, 0, 0], [0, 0, 1, 0], [0, -1, 0, 0], [0, 0, 0, 1]])
-"""A turn of -90 deg about x: a z-up mesh in glTF's y-up convention (a viewer turns it back)."""
+_STL_TRIANGLE = np.dtype([("normal", "<f4", 3), ("vertices", "<f4", (3, 3)), ("attribute", "<u2")])
+"""One triangle of a binary STL: its normal, its three corners [m] and a 2-byte attribute."""
+
+
+def stl_triangles(path: str) -> np.ndarray:
+    """(n, 3, 3) float32 corners of the triangles of the binary STL at ``path`` [m].
+
+    Raises:
+        ValueError: The file is not a binary STL (80-byte header, uint32 n, n 50-byte triangles).
+    """
+    raw = Path(path).read_bytes()
+    n = struct.unpack_from("<I", raw, 80)[0] if len(raw) >= 84 else -1
+    if n < 0 or len(raw) != 84 + _STL_TRIANGLE.itemsize * n:
+        raise ValueError(f"{path}: not a binary STL ({len(raw)} bytes)")
+    return np.frombuffer(raw, dtype=_STL_TRIANGLE, count=n, offset=84)["vertices"]
+
+
+_Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+"""A turn of -90 deg about x, (x, y, z) -> (x, z, -y): a z-up mesh in glTF's y-up convention
+(Foxglove, like any glTF viewer of a z-up world, turns it back by +90 deg about x)."""
 
 
 @functools.cache
 def glb_mesh(path: str) -> bytes:
-    """The mesh file at ``path`` (any format trimesh reads) as glTF binary, turned to glTF's y-up."""
-    import trimesh
+    """The binary STL at ``path`` as glTF binary: shared vertices, turned to glTF's y-up, no normals
+    (a viewer shades such a mesh flat, as the hulls are).
 
-    mesh = trimesh.load(path, force="mesh")
-    if not isinstance(mesh, trimesh.Trimesh):
-        raise ValueError(f"{path}: not a triangle mesh")
-    mesh.apply_transform(_Z_UP_TO_Y_UP)
-    mesh.metadata = {}  # trimesh would write the file's name and header into the glTF's extras
-    glb = mesh.export(file_type="glb")
-    if not isinstance(glb, bytes):
-        raise TypeError(f"trimesh wrote {type(glb).__name__}, not the bytes of a glTF binary")
-    return glb
+    pygltflib writes the container (chunks, alignment, accessors' bounds); trimesh would read and
+    write both formats too, but its import alone costs a run about 1.5 s (scipy).
+    """
+    import pygltflib as gl
+
+    corners = stl_triangles(path).reshape(-1, 3)
+    vertices, index = np.unique(corners, axis=0, return_inverse=True)
+    positions = np.ascontiguousarray((vertices.astype(float) @ _Z_UP_TO_Y_UP.T).astype("<f4"))
+    indices = index.reshape(-1).astype("<u4")
+    blob = indices.tobytes() + positions.tobytes()  # both 4-byte aligned
+    gltf = gl.GLTF2(
+        scene=0,
+        scenes=[gl.Scene(nodes=[0])],
+        nodes=[gl.Node(mesh=0)],
+        meshes=[gl.Mesh(primitives=[gl.Primitive(attributes=gl.Attributes(POSITION=1), indices=0)])],
+        accessors=[
+            gl.Accessor(
+                bufferView=0,
+                componentType=gl.UNSIGNED_INT,
+                count=indices.size,
+                type=gl.SCALAR,
+                max=[int(indices.max())],
+                min=[int(indices.min())],
+            ),
+            gl.Accessor(
+                bufferView=1,
+                componentType=gl.FLOAT,
+                count=len(positions),
+                type=gl.VEC3,
+                max=positions.max(axis=0).tolist(),
+                min=positions.min(axis=0).tolist(),
+            ),
+        ],
+        bufferViews=[
+            gl.BufferView(buffer=0, byteOffset=0, byteLength=indices.nbytes, target=gl.ELEMENT_ARRAY_BUFFER),
+            gl.BufferView(
+                buffer=0, byteOffset=indices.nbytes, byteLength=positions.nbytes, target=gl.ARRAY_BUFFER
+            ),
+        ],
+        buffers=[gl.Buffer(byteLength=len(blob))],
+    )
+    gltf.set_binary_blob(blob)
+    return b"".join(gltf.save_to_bytes())
 
 
 def _arm_entities(update: Any, urdf_xml: str) -> None:

@@ -35,6 +35,7 @@ from blendctl.executor import run_trial
 from blendctl.foxglove import (
     _POSE,
     _STAMP,
+    _STL_TRIANGLE,
     FIXTURE_BELIEVED_FRAME,
     FIXTURE_TRUE_FRAME,
     URDF_ATTACHMENT,
@@ -47,6 +48,8 @@ from blendctl.foxglove import (
     _RevoluteTurns,
     _tf_template,
     _wrench_template,
+    glb_mesh,
+    stl_triangles,
     tip_frame_chain,
 )
 from blendctl.foxglove_layout import shipped_layouts
@@ -451,6 +454,28 @@ def test_every_mesh_the_arm_needs_is_inside_the_log(logged: dict[str, Any]) -> N
         bounds = np.array([[lo[0], -hi[2], lo[1]], [hi[0], -lo[2], hi[1]]])
         stl = share / files[0].removeprefix("package://")
         np.testing.assert_allclose(bounds, _stl_bounds(stl), atol=1e-6)
+
+
+def test_a_binary_stl_becomes_a_glb_of_shared_vertices_turned_to_y_up(tmp_path: Path) -> None:
+    corners = np.array([[0, 0, 0], [1, 0, 0], [0, 2, 0], [0, 0, 3]], dtype="<f4")  # a tetrahedron [m]
+    faces = [(0, 2, 1), (0, 1, 3), (0, 3, 2), (1, 2, 3)]
+    records = np.zeros(len(faces), dtype=_STL_TRIANGLE)
+    records["vertices"] = corners[np.array(faces)]
+    stl = tmp_path / "tetra.stl"
+    stl.write_bytes(bytes(80) + struct.pack("<I", len(faces)) + records.tobytes())
+    np.testing.assert_array_equal(stl_triangles(str(stl)), corners[np.array(faces)])
+    gltf, blob = _glb(glb_mesh(str(stl)))
+    indices_view, positions_view = gltf["bufferViews"]
+    indices = np.frombuffer(blob, "<u4", count=12, offset=indices_view.get("byteOffset", 0))
+    positions = np.frombuffer(blob, "<f4", count=12, offset=positions_view["byteOffset"]).reshape(4, 3)
+    x, y, z = positions.T  # glTF's y-up: Foxglove's turn by +90 deg about x gives back (x, -z, y)
+    np.testing.assert_array_equal(
+        np.stack([x, -z, y], axis=1)[indices].reshape(-1, 3, 3), corners[np.array(faces)]
+    )
+    assert gltf["accessors"][1]["min"] == positions.min(axis=0).tolist()
+    (tmp_path / "ascii.stl").write_text("solid tetra\nendsolid tetra\n")
+    with pytest.raises(ValueError, match=r"ascii\.stl: not a binary STL"):
+        stl_triangles(str(tmp_path / "ascii.stl"))
 
 
 def _strings_of_the_file(path: Path) -> bytes:
