@@ -154,6 +154,7 @@ def _loaded_after_import(module: str) -> list[str]:
         "blendctl.recipe",
         "blendctl.memory.dataset",
         "blendctl.experiments.report",
+        "blendctl.foxglove_layout",
     ],
 )
 def test_light_rooms_load_no_heavy_library(module: str) -> None:
