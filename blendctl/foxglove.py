@@ -1,4 +1,4 @@
-"""Foxglove-native topics of a run log: what Foxglove's 3D, Plot and Raw Messages panels understand.
+"""Foxglove-native topics of a run log: what Foxglove's 3D, Plot and Raw Messages panels draw.
 
 ``/step`` keeps every control step for :func:`~blendctl.runlog.read_run`, in batches of rows that
 Foxglove decodes but cannot plot against time; beside it a log carries, at
@@ -27,10 +27,11 @@ topic                     schema (encoding)                      content
                                                                  primitives, locked to their frames
 ========================  =====================================  =====================================
 
-The URDF is also stored as the attachment ``robot_description.urdf``. Wrenches are expressed in the
-base frame (``world``) about the tool tip, as ``/step`` logs them. Every message is stamped with
-its log time, the writer's origin plus the simulated time (:mod:`blendctl.runlog`), so that the
-frames of ``/tf`` are found at the time Foxglove plays.
+The run log itself adds ``/log`` (``foxglove.Log``: the events, for the Log panel;
+:mod:`blendctl.runlog`). The URDF is also stored as the attachment ``robot_description.urdf``.
+Wrenches are expressed in the base frame (``world``) about the tool tip, as ``/step`` logs them.
+Every message is stamped with its log time, the writer's origin plus the simulated time
+(:mod:`blendctl.runlog`), so that the frames of ``/tf`` are found at the time Foxglove plays.
 
 The arm is drawn from the log alone, on any machine: each link of the URDF that has a mesh is one
 ``/scene`` entity in that link's frame (which ``/tf`` moves), holding the mesh as glTF binary
