@@ -102,9 +102,9 @@ URDF_ATTACHMENT = "robot_description.urdf"
 
 ARM_MESH_ELEMENT = "collision"
 """Which meshes of the URDF draw the arm in ``/scene``: ``collision``, example-robot-data's STL
-hulls (2100 triangles for the eight links: 44 KB as glTF binary, 22 KB zstd-compressed; a touch
-log grows 16 KB, 1 %), rather than ``visual``, its COLLADA files (127 000 triangles with colours:
-3.8 MB compressed, more than a whole touch log)."""
+hulls (2100 triangles for the eight links: 58 KB as glTF binary with normals, 35 KB
+zstd-compressed; a touch log of 1.48 MB grows 28 KB, 2 %), rather than ``visual``, its COLLADA
+files (127 000 triangles with colours: 3.8 MB compressed, more than a whole touch log)."""
 
 ARM_MEDIA_TYPE = "model/gltf-binary"
 """Media type of the arm's meshes in ``/scene``: glTF binary, which Foxglove turns from glTF's
@@ -632,26 +632,55 @@ _Z_UP_TO_Y_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 (Foxglove, like any glTF viewer of a z-up world, turns it back by +90 deg about x)."""
 
 
+def vertex_normals(positions: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(n, 3) unit normal of each vertex: the sum of its triangles' area-weighted normals, normed.
+
+    Args:
+        positions: (n, 3) vertices [m].
+        triangles: (m, 3) vertex indices of each triangle, counter-clockwise seen from outside.
+    """
+    a, b, c = (positions[triangles[:, k]] for k in range(3))
+    face = np.cross(b - a, c - a)  # twice the area, along the outward normal
+    summed = np.zeros_like(positions, dtype=float)
+    for k in range(3):
+        np.add.at(summed, triangles[:, k], face)
+    norm = np.linalg.norm(summed, axis=1, keepdims=True)
+    return np.divide(summed, norm, out=np.tile([0.0, 0.0, 1.0], (len(positions), 1)), where=norm > 0)
+
+
 @functools.cache
 def glb_mesh(path: str) -> bytes:
-    """The binary STL at ``path`` as glTF binary: shared vertices, turned to glTF's y-up, no normals
-    (a viewer shades such a mesh flat, as the hulls are).
+    """The binary STL at ``path`` as glTF binary: shared vertices turned to glTF's y-up, with smooth
+    normals (:func:`vertex_normals`: a viewer that replaces the materials, as Foxglove does for a
+    chosen colour, shades by them).
 
-    pygltflib writes the container (chunks, alignment, accessors' bounds); trimesh would read and
-    write both formats too, but its import alone costs a run about 1.5 s (scipy).
+    pygltflib writes the container (chunks, alignment, accessors); trimesh would read and write
+    both formats too, but its import alone costs a run about 1.5 s (scipy).
     """
     import pygltflib as gl
 
     corners = stl_triangles(path).reshape(-1, 3)
     vertices, index = np.unique(corners, axis=0, return_inverse=True)
-    positions = np.ascontiguousarray((vertices.astype(float) @ _Z_UP_TO_Y_UP.T).astype("<f4"))
-    indices = index.reshape(-1).astype("<u4")
-    blob = indices.tobytes() + positions.tobytes()  # both 4-byte aligned
+    triangles = index.reshape(-1, 3)
+    turned = vertices.astype(float) @ _Z_UP_TO_Y_UP.T
+    positions = np.ascontiguousarray(turned.astype("<f4"))
+    normals = np.ascontiguousarray(vertex_normals(turned, triangles).astype("<f4"))
+    indices = triangles.reshape(-1).astype("<u4")
+    arrays = (indices, positions, normals)
+    offsets = np.cumsum([0, *(a.nbytes for a in arrays)]).tolist()  # every array 4-byte aligned
+    views = [
+        gl.BufferView(buffer=0, byteOffset=offsets[i], byteLength=a.nbytes, target=target)
+        for i, (a, target) in enumerate(
+            zip(arrays, (gl.ELEMENT_ARRAY_BUFFER, gl.ARRAY_BUFFER, gl.ARRAY_BUFFER), strict=True)
+        )
+    ]
     gltf = gl.GLTF2(
         scene=0,
         scenes=[gl.Scene(nodes=[0])],
         nodes=[gl.Node(mesh=0)],
-        meshes=[gl.Mesh(primitives=[gl.Primitive(attributes=gl.Attributes(POSITION=1), indices=0)])],
+        meshes=[
+            gl.Mesh(primitives=[gl.Primitive(attributes=gl.Attributes(POSITION=1, NORMAL=2), indices=0)])
+        ],
         accessors=[
             gl.Accessor(
                 bufferView=0,
@@ -669,16 +698,12 @@ def glb_mesh(path: str) -> bytes:
                 max=positions.max(axis=0).tolist(),
                 min=positions.min(axis=0).tolist(),
             ),
+            gl.Accessor(bufferView=2, componentType=gl.FLOAT, count=len(normals), type=gl.VEC3),
         ],
-        bufferViews=[
-            gl.BufferView(buffer=0, byteOffset=0, byteLength=indices.nbytes, target=gl.ELEMENT_ARRAY_BUFFER),
-            gl.BufferView(
-                buffer=0, byteOffset=indices.nbytes, byteLength=positions.nbytes, target=gl.ARRAY_BUFFER
-            ),
-        ],
-        buffers=[gl.Buffer(byteLength=len(blob))],
+        bufferViews=views,
+        buffers=[gl.Buffer(byteLength=offsets[-1])],
     )
-    gltf.set_binary_blob(blob)
+    gltf.set_binary_blob(b"".join(a.tobytes() for a in arrays))
     return b"".join(gltf.save_to_bytes())
 
 

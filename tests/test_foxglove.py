@@ -51,6 +51,7 @@ from blendctl.foxglove import (
     glb_mesh,
     stl_triangles,
     tip_frame_chain,
+    vertex_normals,
 )
 from blendctl.foxglove_layout import shipped_layouts
 from blendctl.recipe import parse_recipe, recipes_dir
@@ -449,6 +450,7 @@ def test_every_mesh_the_arm_needs_is_inside_the_log(logged: dict[str, Any]) -> N
         (primitive,) = mesh["primitives"]
         positions = gltf["accessors"][primitive["attributes"]["POSITION"]]
         assert positions["count"] > 0 and gltf["buffers"][0]["byteLength"] == len(blob)
+        assert gltf["accessors"][primitive["attributes"]["NORMAL"]]["count"] == positions["count"]
         # glTF is y-up: Foxglove turns it by +90 deg about x, which maps (x, y, z) to (x, -z, y)
         lo, hi = np.array(positions["min"]), np.array(positions["max"])
         bounds = np.array([[lo[0], -hi[2], lo[1]], [hi[0], -lo[2], hi[1]]])
@@ -465,7 +467,7 @@ def test_a_binary_stl_becomes_a_glb_of_shared_vertices_turned_to_y_up(tmp_path: 
     stl.write_bytes(bytes(80) + struct.pack("<I", len(faces)) + records.tobytes())
     np.testing.assert_array_equal(stl_triangles(str(stl)), corners[np.array(faces)])
     gltf, blob = _glb(glb_mesh(str(stl)))
-    indices_view, positions_view = gltf["bufferViews"]
+    indices_view, positions_view, normals_view = gltf["bufferViews"]
     indices = np.frombuffer(blob, "<u4", count=12, offset=indices_view.get("byteOffset", 0))
     positions = np.frombuffer(blob, "<f4", count=12, offset=positions_view["byteOffset"]).reshape(4, 3)
     x, y, z = positions.T  # glTF's y-up: Foxglove's turn by +90 deg about x gives back (x, -z, y)
@@ -473,9 +475,23 @@ def test_a_binary_stl_becomes_a_glb_of_shared_vertices_turned_to_y_up(tmp_path: 
         np.stack([x, -z, y], axis=1)[indices].reshape(-1, 3, 3), corners[np.array(faces)]
     )
     assert gltf["accessors"][1]["min"] == positions.min(axis=0).tolist()
+    normals = np.frombuffer(blob, "<f4", count=12, offset=normals_view["byteOffset"]).reshape(4, 3)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, rtol=1e-6)
+    assert (np.sum(normals * (positions - positions.mean(axis=0)), axis=1) > 0).all()  # outward
     (tmp_path / "ascii.stl").write_text("solid tetra\nendsolid tetra\n")
     with pytest.raises(ValueError, match=r"ascii\.stl: not a binary STL"):
         stl_triangles(str(tmp_path / "ascii.stl"))
+
+
+def test_vertex_normals_of_an_octahedron_point_to_its_corners() -> None:
+    corners = np.vstack([np.eye(3), -np.eye(3)])  # +x, +y, +z, -x, -y, -z: four equal faces each
+    triangles = []
+    for sx, sy, sz in ((x, y, z) for x in (0, 3) for y in (1, 4) for z in (2, 5)):
+        a, b, c = corners[[sx, sy, sz]]
+        outward = np.dot(np.cross(b - a, c - a), a + b + c) > 0
+        triangles.append((sx, sy, sz) if outward else (sx, sz, sy))
+    normals = vertex_normals(corners, np.array(triangles))
+    np.testing.assert_allclose(normals, corners, atol=1e-12)
 
 
 def _strings_of_the_file(path: Path) -> bytes:
