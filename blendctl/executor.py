@@ -1,6 +1,6 @@
 """The executor: runs a recipe's BO sequence on the simulated Panda at 1 kHz.
 
-The one place that steps the simulator. One control step, top to bottom (SPEC.md):
+The one place that steps the simulator. One control step, top to bottom (docs/design.md, "The control loop"):
 
     sense (q, q_dot, tau_j + noise; f_ext from the momentum observer + noise)
     -> pinocchio: J, M_C, C_C, f_g                                  (1)

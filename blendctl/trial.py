@@ -1,4 +1,4 @@
-"""Per-trial uncertainty of the world, drawn from the run's seed (SPEC.md: same seed, same run).
+"""Per-trial uncertainty of the world, drawn from the run's seed (docs/design.md: same seed, same run).
 
 What a real cell leaves uncertain, each magnitude set (and justified) in the recipe's
 ``simulation.randomisation``: where the fixture truly stands (x, y, height, yaw, tilt) against

@@ -147,7 +147,7 @@ EVALUATION_POSITIONS: tuple[str, ...] = ("A", "B")
 """Execution positions of the experiments (Sec. III): never used for training or tuning."""
 
 EVALUATION_SEEDS = range(1, 11)
-"""Seeds of the experiments (SPEC): never used for training or tuning."""
+"""Seeds of the experiments (Sec. III; docs/design.md): never used for training or tuning."""
 
 TUNING_SEEDS = range(101, 106)
 """Seeds the baseline's thresholds were tuned on (at training positions only)."""

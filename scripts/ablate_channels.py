@@ -9,7 +9,7 @@ one group of input features (blendctl.memory.features.GROUPS: position, orientat
 f_ext, joint torques, distance to the goal, E_KE, E_PE and its rate) is replaced by its
 training mean -- the model then sees "nothing unusual" in that group. Per group: the mean
 |change| of y_hat, and the windows' binary cross-entropy with and without it (a loss that rises
-is a group the decision needs). Prints a Markdown table (the README's) and writes JSON.
+is a group the decision needs). Prints a Markdown table (docs/tactile-memory.md's) and writes JSON.
 """
 
 from __future__ import annotations

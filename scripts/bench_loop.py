@@ -44,8 +44,8 @@ or the host, or waiting for Python's GIL), reported apart (``on_cpu_us``, ``off_
 named in a slow step that spent a quarter or more of its time so.
 
 ``--floor`` adds the floor: ``mj_step`` plus pinocchio's terms of (1) on the same scene, per
-step. ``--json FILE`` writes every number printed; ``--table BEFORE.json AFTER.json`` prints the
-README's speed table from two such files.
+step. ``--json FILE`` writes every number printed; ``--table BEFORE.json AFTER.json`` prints a
+before/after speed table (docs/benchmarks.md) from two such files.
 
 Ratios measured in one run are what to compare: the machine is shared and absolute times
 drift by tens of percent between runs.
@@ -373,7 +373,7 @@ def _outlier(row: dict[str, Any]) -> str:
 
 
 def speed_table(before: dict[str, Any], after: dict[str, Any]) -> str:
-    """The README's speed table (markdown) from two ``--json`` reports of the same processes.
+    """The before/after speed table (markdown) from two ``--json`` reports of the same processes.
 
     Per process: the floor (mj_step + pinocchio's terms, ``--floor``) in free space and inside the
     trial (contacts included), the loop before and after with its ratio to each report's own
@@ -570,7 +570,7 @@ def main() -> None:
         nargs=2,
         default=None,
         metavar=("BEFORE", "AFTER"),
-        help="print the README's speed table from two --json reports, and run nothing",
+        help="print the before/after speed table from two --json reports, and run nothing",
     )
     args = parser.parse_args()
     if args.table is not None:

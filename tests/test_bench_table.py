@@ -1,4 +1,4 @@
-"""The README's speed table is rendered from two bench_loop.py --json reports (scripts/bench_loop.py)."""
+"""The before/after speed table is rendered from two bench_loop.py --json reports (scripts/bench_loop.py)."""
 
 from __future__ import annotations
 

@@ -203,7 +203,7 @@ def test_report_agrees_with_a_hand_count_of_the_result_files(reference: Path) ->
 
 
 def test_wilson_interval_is_the_specs() -> None:
-    lo, hi = wilson(8, 10)  # SPEC.md: 10 trials at 8/10 span about 0.49-0.94
+    lo, hi = wilson(8, 10)  # docs/design.md: 10 trials at 8/10 span about 0.49-0.94
     assert (round(lo, 2), round(hi, 2)) == (0.49, 0.94)
     assert wilson(0, 10)[0] == 0.0 and wilson(10, 10)[1] == 1.0
 

@@ -147,7 +147,7 @@ def test_tank_counts_the_power_of_the_applied_torques(tmp_path: Path) -> None:
     energy = recipe.tank.initial_j - np.cumsum(power) * recipe.simulation.dt_s
     assert np.abs(energy - run.fields["tank"][:, 0]).max() < 1e-4
     # What the null-space posture term and the clipping add to x_dot^T f' of (25) (printed for
-    # the README): the tank counts it, whatever its size.
+    # docs/design.md): the tank counts it, whatever its size.
     task = np.einsum("ij,ij->i", run.fields["pqm"][:, 6:12].astype(float), run.fields["wrench_applied"])
     extra = np.cumsum(power - task) * recipe.simulation.dt_s
     print(f"tank: null-space + clipping energy {extra[-1]:+.2e} J (extreme {np.abs(extra).max():.2e} J)")

@@ -28,7 +28,7 @@ def rotation_vector(rot: F64) -> F64:
 
 
 def orientation_error(rot_desired: F64, rot: F64) -> F64:
-    """Orientation part of x_d - x: the rotation vector of R_d R^T [rad], base frame (SPEC.md)."""
+    """Orientation part of x_d - x: the rotation vector of R_d R^T [rad], base frame (docs/design.md)."""
     return kernels.relative_rotation_vector(rot_desired, rot)
 
 

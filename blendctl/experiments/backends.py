@@ -13,7 +13,7 @@ Known traps of parallel workers, handled here once for every backend (:func:`pre
   worker starts, and a worker loads (or, on another machine, compiles) it under a file lock, so
   no two processes write the cache at once.
 
-Dask distributed, not Ray, was chosen by measurement (README, "Past one machine").
+Dask distributed, not Ray, was chosen by measurement (docs/experiments.md, "Past one machine").
 """
 
 from __future__ import annotations

@@ -485,7 +485,7 @@ class Report:
 
 
 def wilson(successes: int, n: int, confidence: float = WILSON_CONFIDENCE) -> tuple[float, float]:
-    """Wilson score interval of a success rate (scipy's binomtest; the SPEC's 8/10 -> 0.49-0.94)."""
+    """Wilson score interval of a success rate (scipy's binomtest; 8/10 -> 0.49-0.94, docs/design.md)."""
     from scipy.stats import binomtest
 
     ci = binomtest(successes, n).proportion_ci(confidence_level=confidence, method="wilson")

@@ -33,8 +33,9 @@ Which windows teach the event (decided here, counted per kind in every sidecar):
   chamfer edge, about to drop. These are the windows a detector that learned a place, not an
   event, fires on.
 
-Sampling: the budget is a few thousand window passes per model (SPEC: ~24 ms each), so
-windows are drawn per segment on a stride grid with random jitter -- ``n_far`` over the whole
+Sampling: the budget is a few thousand window passes per model (each costs
+:data:`blendctl.memory.train.SECONDS_PER_WINDOW_PASS`), so windows are drawn per segment on a
+stride grid with random jitter -- ``n_far`` over the whole
 segment, ``n_near`` more within ``near_s`` of the label, where the decision is made, and
 ``n_hard`` from the hard negatives.
 

@@ -25,7 +25,7 @@ window's first sample (R = Exp(r) R_down, r the logged rotation vector):
 So a window moved in absolute position, turned about the vertical (yaw) or lifted to another
 joint-torque level gives exactly the same features (``tests/test_memory.py``).
 
-``absolute``: the logged s_t unchanged (the paper's input), kept for the ablation in the README.
+``absolute``: the logged s_t unchanged (the paper's input), kept for the ablation in docs/tactile-memory.md.
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from blendctl.sim.tools import TOOLS, Tool, ToolError
 from blendctl.state import F64
 
 TOOL_GROUP = 1
-CONTACT_SOLREF = (0.004, 1.0)  # stiffer than MuJoCo's default 0.02: ~10 um penetration (SPEC.md)
+CONTACT_SOLREF = (0.004, 1.0)  # stiffer than MuJoCo's default 0.02: ~10 um penetration (docs/design.md)
 CCD_TOLERANCE_M = 1e-9
 """Convergence tolerance of MuJoCo's convex collider (default 1e-6) [m].
 

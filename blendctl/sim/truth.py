@@ -38,5 +38,5 @@ class GroundTruth:
         self.flags = world.fixture.flags(world.model, world.data, self.normal_force_n)
 
     def process_complete(self) -> bool:
-        """Whether the fixture's success condition holds now (SPEC.md)."""
+        """Whether the fixture's success condition holds now (docs/design.md)."""
         return self._world.fixture.process_complete(self.flags)
