@@ -382,7 +382,62 @@ def provenance(results: Path = RESULTS) -> str:
     return _table(("report", "runs", "code version"), rows)
 
 
+def readme_success(results: Path = RESULTS) -> str:
+    """Successes of 10 per variant, position and method, from docs/results/success.csv."""
+    rows = _read_csv(results / "success.csv")
+    cells = {(r["variant"], r["position"], r["method"]): r["successes"] for r in rows}
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    cols = [(m, p) for m in METHODS for p in ("A", "B")]
+    return _table(
+        ("variant", *(f"{m} {p}" for m, p in cols)),
+        ((v, *(cells.get((v, p, m), "-") for m, p in cols)) for v in variants),
+    )
+
+
+def success_intervals(results: Path = RESULTS) -> str:
+    """Learned and baseline successes per variant and position with Wilson 95 % intervals; oracle."""
+    rows = _read_csv(results / "success.csv")
+    by = {(r["variant"], r["position"], r["method"]): r for r in rows}
+
+    def cell(r: Mapping[str, str]) -> str:
+        return f"{r['successes']}/{r['n']} ({float(r['ci_low']):.2f}-{float(r['ci_high']):.2f})"
+
+    out = []
+    for v in dict.fromkeys(r["variant"] for r in rows):
+        learned_baseline = [cell(by[(v, p, m)]) for m in METHODS[:2] for p in ("A", "B")]
+        oracle = " / ".join(f"{by[(v, p, 'oracle')]['successes']}/{by[(v, p, 'oracle')]['n']}" for p in "AB")
+        out.append((v, *learned_baseline, oracle))
+    return _table(("variant", "learned A", "learned B", "baseline A", "baseline B", "oracle A / B"), out)
+
+
+def readme_completion(results: Path = RESULTS) -> str:
+    """Table III: completion time of the successful runs per process and method, and the paper's."""
+    rows = [r for r in _read_csv(results / "completion.csv") if r["grouping"].startswith("process")]
+    by = {(r["process"], r["method"]): r for r in rows}
+
+    def cell(r: Mapping[str, str], mean: str = "mean_s", std: str = "std_s") -> str:
+        return f"{float(r[mean]):.1f} ± {float(r[std]):.1f}" if r[std] else f"{float(r[mean]):.1f}"
+
+    out = []
+    for proc in dict.fromkeys(r["process"] for r in rows):
+        ours = [f"{cell(by[(proc, m)])} s" for m in METHODS]
+        paper = " / ".join(cell(by[(proc, m)], "paper_mean_s", "paper_std_s") for m in METHODS[:2])
+        out.append((proc.lower(), *ours, f"{paper} s"))
+    return _table(("process", *METHODS, "paper: learned / baseline"), out)
+
+
+def readme_provenance(results: Path = RESULTS) -> str:
+    """The README's one provenance line: what docs/results was built from."""
+    rep = json.loads((results / "report.json").read_text(encoding="utf-8"))
+    runs, version = rep["n_runs"], rep["code_version"]
+    return f"Results provenance: `docs/results` holds {runs} runs of code version `{version}`.\n"
+
+
 BLOCKS: dict[str, Callable[[], str]] = {
+    "readme-success": readme_success,
+    "readme-completion": readme_completion,
+    "readme-provenance": readme_provenance,
+    "success-intervals": success_intervals,
     "lopo-positions": lambda: lopo_by_position(sidecars()),
     "lopo-totals": lambda: lopo_totals(sidecars()),
     "scenarios": scenario_table,
@@ -499,7 +554,7 @@ def pages() -> dict[Path, str]:
     out[REPO / "docs" / "recipe-reference.md"] = recipe_reference(
         json.loads(SCHEMA.read_text(encoding="utf-8"))
     )
-    for page in sorted((REPO / "docs").glob("*.md")):
+    for page in [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]:
         text = page.read_text(encoding="utf-8")
         if MARK.search(text):
             out[page] = fill_blocks(text)
