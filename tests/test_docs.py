@@ -36,7 +36,7 @@ _FORBIDDEN = re.compile(r"\b" + "SP" + r"EC\b(\.md)?|\.\./" + "shared|/work/")
 _LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
 _FENCE = re.compile(r"^(\s*)(```|~~~)")
 _CITED_FILE = re.compile(r"(?<![\w/.<{*-])((?:[\w.-]+/)*[\w-]+\.md)\b")
-"""A Markdown file named in prose, a comment or a docstring (``docs/design.md``, ``STYLE.md``)."""
+"""A Markdown file named in prose, a comment or a docstring (``docs/design.md``, ``README.md``)."""
 
 
 # --- the checkers ---------------------------------------------------------------------------------
