@@ -26,6 +26,7 @@ from rich.table import Table
 
 from blendctl import code_version
 from blendctl.errors import BlendctlError, RecipeError
+from blendctl.experiments.render_options import VideoOptions, check_video_path
 from blendctl.vocabulary import (
     CAMPAIGN_METHODS,
     DEFAULT_CAMPAIGN_METHODS,
@@ -888,6 +889,65 @@ def plot(
     with _handled():
         written = plot_run(log, target)
     out.print(f"wrote {escape(str(written))}", highlight=False, soft_wrap=True)
+
+
+_VIDEO = VideoOptions()
+"""``render``'s defaults (:mod:`blendctl.experiments.render_options`)."""
+
+
+@app.command()
+def render(
+    log: Annotated[Path, typer.Argument(help="An MCAP run log (a truncated one renders what is readable).")],
+    video: Annotated[
+        Path | None,
+        typer.Option("--out", help="Video to write, .gif or .mp4 (default: beside the log, .gif)."),
+    ] = None,
+    fps: Annotated[int, typer.Option("--fps", help="Frames per second of video (1-60).")] = _VIDEO.fps,
+    width: Annotated[
+        int, typer.Option("--width", help="Frame width [px] (even for .mp4).")
+    ] = _VIDEO.width_px,
+    height: Annotated[
+        int, typer.Option("--height", help="Frame height [px] (even for .mp4).")
+    ] = _VIDEO.height_px,
+    speed: Annotated[
+        float, typer.Option("--speed", help="Simulated seconds per second of video (2: twice as fast).")
+    ] = _VIDEO.speed,
+    max_seconds: Annotated[
+        float | None, typer.Option("--max-seconds", help="Longest video [s] (default: the whole run).")
+    ] = _VIDEO.max_seconds,
+    distance: Annotated[
+        float, typer.Option("--distance", help="Camera distance from the tool tip [m].")
+    ] = _VIDEO.distance_m,
+) -> None:
+    """Replay a run log in MuJoCo offscreen as a GIF or MP4, with the BO and blend on each frame."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    target = video or log.with_suffix(".gif")
+    options = VideoOptions(fps, width, height, speed, max_seconds, distance)
+    progress = Progress(
+        TextColumn("render"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=err,
+        transient=True,
+    )
+    with _handled(" before the video was written", _writing(f"the video {target}")):
+        options.check(check_video_path(target))  # before the log is read or OpenGL looked for
+        from blendctl.experiments.render import render_run
+
+        with progress:
+            task = progress.add_task("render", total=None)
+            result = render_run(
+                log, target, options, lambda done, total: progress.update(task, completed=done, total=total)
+            )
+    size_mb = result.path.stat().st_size / 1e6
+    out.print(
+        f"wrote {escape(str(result.path))} ({result.frames} frames, {result.width_px}x{result.height_px} at "
+        f"{result.fps} fps, {size_mb:.1f} MB; MUJOCO_GL={result.gl_backend or 'unset'})",
+        highlight=False,
+        soft_wrap=True,
+    )
 
 
 def main() -> None:

@@ -51,10 +51,22 @@ def _package_root(urdf: Path) -> Path:
     return urdf.parents[4]
 
 
-def panda_urdf_with_tool(tool: Tool) -> str:
-    """The Panda URDF without gripper and with ``tool`` on the flange, as XML text."""
+def panda_urdf_with_tool(tool: Tool, drawable: bool = False) -> str:
+    """The Panda URDF without gripper and with ``tool`` on the flange, as XML text.
+
+    Args:
+        tool: The tool on the flange.
+        drawable: Keep the links' collision meshes through MuJoCo's compile, to be drawn
+            (``blendctl render``): the scene makes the links non-colliding, which
+            ``discardvisual`` would discard. The ``<visual>`` meshes go instead (COLLADA, which
+            MuJoCo does not load). Links, joints and inertials are the same text either way.
+    """
     urdf = panda_urdf_path()
     root = ET.parse(urdf).getroot()
+    if drawable:
+        for link in root.findall("link"):
+            for visual in link.findall("visual"):
+                link.remove(visual)
     for link in [e for e in root.findall("link") if e.get("name") in _GRIPPER_LINKS]:
         root.remove(link)
     for joint in root.findall("joint"):
@@ -92,5 +104,6 @@ def panda_urdf_with_tool(tool: Tool) -> str:
     ET.SubElement(jt, "origin", xyz=f"0 0 {tool.length_m!r}", rpy="0 0 0")
 
     mj = ET.SubElement(root, "mujoco")
-    ET.SubElement(mj, "compiler", discardvisual="true", fusestatic="false", strippath="false")
+    discard = "false" if drawable else "true"
+    ET.SubElement(mj, "compiler", discardvisual=discard, fusestatic="false", strippath="false")
     return ET.tostring(root, encoding="unicode")

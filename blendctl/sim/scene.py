@@ -112,6 +112,7 @@ def build_world(
     dt_s: float,
     tool_error: ToolError | None = None,
     retention_scale: float = 1.0,
+    drawable: bool = False,
 ) -> World:
     """Compile the scene with the fixture's feature at its true ``pose``.
 
@@ -123,12 +124,14 @@ def build_world(
         dt_s: Physics step [s].
         tool_error: How the real tool differs from its model (None: it is the model).
         retention_scale: Factor on the fixture's retention springs [-].
+        drawable: Keep the arm's link meshes (non-colliding) to draw them; the dynamics are the
+            same (:func:`~blendctl.sim.robot.panda_urdf_with_tool`).
 
     Raises:
         ModelError: The fixture cannot be built at ``pose``.
     """
     tool = TOOLS[tool_name] if tool_error is None else tool_error.applied_to(TOOLS[tool_name])
-    urdf = panda_urdf_with_tool(tool)
+    urdf = panda_urdf_with_tool(tool, drawable)
     spec = mujoco.MjSpec.from_string(urdf)
     configure(spec, dt_s)
     for joint in spec.joints:
