@@ -12,8 +12,8 @@ Nothing is simulated again: each frame poses the run's world at one logged step 
   The fixtures' own moving parts are not logged and are drawn as built: the USB socket's spring
   tabs at their stops, the screw at its start (not turned, not driven in).
 * **The text**: process, position, method and seed; simulated time; the current BO
-  (``active_bo``; "hold" in the post-roll) and every BO's blend weight w_BO of (16)-(19) as a bar;
-  the outcome on the last frames.
+  (``active_bo``, with "-> next" while a blend runs; "hold" in the post-roll) and every BO's blend
+  weight w_BO of (16)-(19) as a bar; the outcome on the last frames.
 
 The world is compiled by :func:`~blendctl.sim.scene.build_world` from what the metadata records
 (``recipe_yaml``, ``fixture_pose_true``, ``tool_error``, ``friction``, ``retention_scale``): the
@@ -366,6 +366,10 @@ class _Overlay:
         s, pad = self.size, max(3, self.size // 3)
         n = len(self.labels)
         current = self.labels[active] if 0 <= active < n else "hold"
+        others = [i for i in range(n) if i != active and math.isfinite(float(weights[i]))]
+        blending_into = max(others, key=lambda i: float(weights[i]), default=None)
+        if blending_into is not None and float(weights[blending_into]) > 0.0 and 0 <= active < n:
+            current += f" -> {self.labels[blending_into]}"  # a blend (14)-(19): active until it ends
         lines = [self.title, f"t = {t_s:6.2f} s   BO: {current}"]
         if self.outcome and t_s >= self.t_end_s - OUTCOME_HOLD_S:
             lines.append(self.outcome)

@@ -46,7 +46,7 @@ class VideoOptions:
     """Simulated seconds per second of video [-], > 0 (2: twice as fast)."""
     max_seconds: float | None = None
     """Longest video [s], > 0 (None: the whole run)."""
-    distance_m: float = 0.75
+    distance_m: float = 0.5
     """Distance of the camera from the tool tip [m], > 0: the tool, the fixture and the arm's
     lower links in view."""
 
