@@ -250,3 +250,36 @@ def test_no_opengl_exit_2(touch_log: Path, tmp_path: Path) -> None:
     assert "MUJOCO_GL=egl" in proc.stderr and "MUJOCO_GL=osmesa" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "x.gif").exists()
+
+
+def test_frame_times() -> None:
+    """One frame per speed/fps s of simulated time from the first step, to the last or the cap."""
+    np.testing.assert_allclose(frame_times_s(0.0, 1.0, 4, 1.0), [0.0, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_allclose(frame_times_s(0.5, 4.5, 2, 2.0), [0.5, 1.5, 2.5, 3.5, 4.5])
+    np.testing.assert_allclose(frame_times_s(0.0, 10.0, 10, 1.0, max_seconds=0.3), [0.0, 0.1, 0.2, 0.3])
+    np.testing.assert_allclose(frame_times_s(2.0, 2.0, 15, 1.0), [2.0])  # one step: one frame
+
+
+def test_drawable_world_has_the_runs_kinematics() -> None:
+    """The world compiled to be drawn has the arm's link meshes, which the run's world lacks, and
+    puts every body and the tool tip where the run's world does (the same URDF links and joints)."""
+    import mujoco
+
+    from blendctl.sim.fixtures.base import FixturePose
+    from blendctl.sim.scene import build_world
+    from blendctl.trial import READY_Q
+
+    pose = FixturePose((0.46, -0.15, 0.09), 0.3)
+    run_world = build_world("usb_plug", "usb_socket", pose, 0.5, 1e-3)
+    drawn = build_world("usb_plug", "usb_socket", pose, 0.5, 1e-3, drawable=True)
+    arm_geoms = [
+        int(np.sum((w.model.geom_group == 0) & (w.model.geom_bodyid > 0))) for w in (run_world, drawn)
+    ]
+    assert arm_geoms[0] == 0 and arm_geoms[1] >= 8  # link0-link7's collision meshes
+    assert drawn.model.nbody == run_world.model.nbody and drawn.model.nq == run_world.model.nq
+    q = np.asarray(READY_Q) + np.linspace(-0.3, 0.3, 7)
+    for world in (run_world, drawn):
+        world.data.qpos[:7] = q
+        mujoco.mj_kinematics(world.model, world.data)
+    np.testing.assert_array_equal(drawn.data.xpos, run_world.data.xpos)
+    np.testing.assert_array_equal(drawn.data.xquat, run_world.data.xquat)

@@ -347,6 +347,7 @@ class _Overlay:
         self.title = (
             f"{meta.get('process', '?')} at {meta.get('position', '?')}, "
             f"{meta.get('method', '?')} switching, seed {meta.get('seed', '?')}"
+            + (" (truncated log)" if run.truncated else "")
         )
         n_bos = run.fields["weights"].shape[1] if "weights" in run.fields else 0
         labels = [s for s in meta.get("bo_labels", "").split(",") if s]
