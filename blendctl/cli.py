@@ -2,18 +2,24 @@
 
 Exit codes: 0 success, 1 a process ran and failed, 2 bad input (a message naming the file
 and the field, never a traceback), 130 interrupted. Every command turns errors into these in
-one place, :func:`_handled`. Help texts are plain text (``rich_markup_mode=None``): a unit such
-as "[s]" in a help string is printed as written, never read as rich markup.
+one place, :func:`_handled`, and every error message the CLI prints starts with one ``error:``
+(:func:`_error`; click's usage errors too, :class:`WorkflowGroup`). Help texts are plain text
+(``rich_markup_mode=None``): a unit such as "[s]" in a help string is printed as written, never
+read as rich markup. ``--help`` lists the commands in the order a user meets them
+(:data:`COMMAND_ORDER`), each with a one-line summary: the first line of its docstring.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
+import re
+import shlex
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from datetime import datetime
 from enum import StrEnum
 from pathlib import Path
@@ -23,6 +29,7 @@ import typer
 from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
+from typer.core import TyperGroup
 
 from blendctl import code_version
 from blendctl.errors import BlendctlError, RecipeError
@@ -40,7 +47,63 @@ from blendctl.vocabulary import (
 if TYPE_CHECKING:
     from blendctl.experiments.campaign import CampaignState
 
+COMMAND_ORDER = (
+    *("run", "inspect", "plot", "render"),  # one run, and looking at it
+    *("record", "label", "train"),  # the tactile memory
+    *("campaign", "report"),  # the paper's protocol
+    *("recipes", "validate", "schema"),  # writing recipes
+)
+"""The commands in the order ``--help`` lists them: the order a user meets them. A command not
+named here (or one named but not there) does not break it: unnamed ones come last, by name."""
+
+
+def _error(message: str) -> None:
+    """Print ``error: <message>`` on stderr: one prefix, whatever the message began with."""
+    text = message.removeprefix("error:").lstrip() if message.startswith("error:") else message
+    for python, flag in CLI_WORDS.items():  # a library's message may name its Python argument
+        text = text.replace(python, flag)
+    err.print(f"[bold red]error:[/] {escape(text)}", highlight=False, soft_wrap=True)
+
+
+class WorkflowGroup(TyperGroup):
+    """The app's command group: commands in :data:`COMMAND_ORDER`, click's errors as ``error: ...``."""
+
+    def list_commands(self, ctx: typer.Context) -> list[str]:  # type: ignore[override]
+        rank = {name: i for i, name in enumerate(COMMAND_ORDER)}
+        return sorted(super().list_commands(ctx), key=lambda name: (rank.get(name, len(rank)), name))
+
+    def main(
+        self,
+        args: Sequence[str] | None = None,
+        prog_name: str | None = None,
+        complete_var: str | None = None,
+        standalone_mode: bool = True,
+        windows_expand_args: bool = True,
+        **extra: Any,
+    ) -> Any:
+        """click's ``main``, but a usage error reads ``error: ...`` where click writes ``Error: ...``."""
+        call = (args, prog_name, complete_var, False, windows_expand_args)
+        if not standalone_mode:
+            return super().main(*call, **extra)
+        try:
+            code = super().main(*call, **extra)
+        except typer.TyperException as exc:  # click's usage errors (typer's copy of click)
+            shown = io.StringIO()
+            show = getattr(exc, "show", None)
+            if show is None:
+                shown.write(f"Error: {exc.format_message()}\n")
+            else:
+                show(file=shown)
+            sys.stderr.write(re.sub(r"^Error: ", "error: ", shown.getvalue(), flags=re.MULTILINE))
+            sys.exit(getattr(exc, "exit_code", 2))
+        except typer.Abort:
+            sys.stderr.write("Aborted!\n")
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
 app = typer.Typer(
+    cls=WorkflowGroup,
     no_args_is_help=True,
     add_completion=True,
     rich_markup_mode=None,
@@ -98,7 +161,7 @@ RESUMABLE = ": finished runs are kept; run the same command again to go on"
 
 
 def _fail(exc: BlendctlError) -> typer.Exit:
-    err.print(f"[bold red]error:[/] {escape(_message(exc))}", highlight=False, soft_wrap=True)
+    _error(_message(exc))
     return typer.Exit(2)
 
 
@@ -158,35 +221,55 @@ def _handled(
         raise _fail(BlendctlError(oserror(exc))) from None
 
 
+SETS_HELP = (
+    "Recipe override KEY=VALUE (repeatable): a dotted KEY into the recipe, a YAML VALUE, e.g. "
+    "bos.1.timeout_s=20 or simulation.randomisation.fixture_offset_m=0.005."
+)
+"""The help of every ``--set`` (``run``, ``validate``, ``campaign``): one syntax, one code path."""
+
+
 @app.command()
 def validate(
     recipes: Annotated[list[Path], typer.Argument(help="Recipe YAML files to check.")],
+    sets: Annotated[list[str] | None, typer.Option("--set", help=SETS_HELP)] = None,
 ) -> None:
-    """Validate recipe files; exit 2 naming the file, field and line of every problem."""
-    from blendctl.recipe import load_recipe
+    """Check recipe files, naming each problem's file and line.
+
+    With --set, each file is checked with the overrides applied, as run and campaign apply them.
+    Exit 2 if any file is invalid.
+    """
+    from blendctl.recipe import load_with_overrides
 
     bad = 0
+    with_sets = "".join(f" --set {item}" for item in sets or ())
     for path in recipes:
         try:
-            recipe = load_recipe(path)
+            recipe, _ = load_with_overrides(path, sets or ())
         except BlendctlError as exc:
-            err.print(_message(exc), highlight=False, markup=False, soft_wrap=True)
+            _error(_message(exc))
+            bad += 1
+            continue
+        except OSError as exc:  # the file vanished or became unreadable between two reads
+            _error(f"{path}: cannot read the recipe ({exc.strerror or exc})")
             bad += 1
             continue
         out.print(
-            f"[green]ok[/] {escape(str(path))}: {escape(recipe.name)} ({len(recipe.bos)} BOs)",
+            f"[green]ok[/] {escape(str(path) + with_sets)}: {escape(recipe.name)} ({len(recipe.bos)} BOs)",
             highlight=False,
             soft_wrap=True,
         )
     if bad:
         if len(recipes) > 1:
-            err.print(f"{bad} of {len(recipes)} recipes are invalid", highlight=False, soft_wrap=True)
+            _error(f"{bad} of {len(recipes)} recipes are invalid")
         raise typer.Exit(2)
 
 
 @app.command("recipes")
 def list_recipes() -> None:
-    """List the shipped processes with their BO sequences; exit 2 if one is invalid or none is found."""
+    """List the shipped processes and their BO sequences.
+
+    Exit 2 if one is invalid or none is found.
+    """
     from blendctl.recipe import load_recipe, recipes_dir
 
     table = Table(title="shipped processes")
@@ -196,19 +279,14 @@ def list_recipes() -> None:
     paths = sorted(folder.glob("*.yaml"))
     if not paths:  # an install without its recipes must not look like a catalogue that is empty
         state = "holds no *.yaml file" if folder.is_dir() else "does not exist"
-        err.print(
-            f"[bold yellow]warning:[/] no shipped recipes: {escape(str(folder))} {state} "
-            "(blendctl installed without its recipes?)",
-            highlight=False,
-            soft_wrap=True,
-        )
+        _error(f"no shipped recipes: {folder} {state} (blendctl installed without its recipes?)")
         raise typer.Exit(2)
     bad = 0
     for path in paths:
         try:
             r = load_recipe(path)
         except BlendctlError as exc:
-            err.print(_message(exc), highlight=False, markup=False, soft_wrap=True)
+            _error(_message(exc))
             bad += 1
             continue
         cells = (r.name, f"{r.tool}\n{r.fixture}", "\n".join(bo.label for bo in r.bos), r.description)
@@ -222,7 +300,10 @@ def list_recipes() -> None:
 def schema(
     target: Annotated[Path | None, typer.Option("--out", help="File to write (default: print it).")] = None,
 ) -> None:
-    """Print the JSON Schema of a recipe (draft 2020-12) that editors check recipe YAML with."""
+    """Print the JSON Schema of a recipe, for editors.
+
+    Draft 2020-12: an editor's YAML plugin checks and completes recipe files with it.
+    """
     from blendctl.files import write_atomic
     from blendctl.recipe import json_schema
 
@@ -233,6 +314,36 @@ def schema(
     with _handled(oserror=_writing(str(target))):
         write_atomic(target, text)
     out.print(f"wrote {escape(str(target))}", highlight=False, soft_wrap=True)
+
+
+LOG_NAME = "{pos}-{method}-s{seed}.mcap"
+"""A run log's name under ``--log-dir``/<recipe name>/: stable, so that a follow-up command can
+be copied (``blendctl plot logs/touch/A-oracle-s1.mcap``). A log already there is kept, renamed
+by :func:`_keep_earlier`; the name always holds the newest run."""
+
+
+def _keep_earlier(log: Path) -> Path | None:
+    """Rename an existing ``log`` to ``<stem>.<its time, YYYYmmdd-HHMMSS>.mcap`` beside it, so that
+    a new run takes the name and nothing is lost; the new name, or None if there was none."""
+    if not log.exists():
+        return None
+    stamp = datetime.fromtimestamp(log.stat().st_mtime).strftime("%Y%m%d-%H%M%S")
+    kept, n = log.with_name(f"{log.stem}.{stamp}{log.suffix}"), 1
+    while kept.exists():
+        n += 1
+        kept = log.with_name(f"{log.stem}.{stamp}-{n}{log.suffix}")
+    log.rename(kept)
+    return kept
+
+
+def _next_steps(log: str) -> list[str]:
+    """The commands to try on a run's log, ready to copy."""
+    q = shlex.quote(log)
+    steps = [f"blendctl inspect {q}", f"blendctl plot {q}"]
+    names = {c.name or getattr(c.callback, "__name__", "") for c in app.registered_commands}
+    if "render" in names:  # once the command exists
+        steps.append(f"blendctl render {q} --out run.gif")
+    return steps
 
 
 @app.command()
@@ -251,7 +362,20 @@ def run(
         int, typer.Option("--seed", min=0, help="Seed of the first trial (>= 0); trial i uses seed + i.")
     ] = 1,
     trials: Annotated[int, typer.Option("--trials", min=1, help="Number of trials.")] = 1,
-    log_dir: Annotated[Path, typer.Option("--log-dir", help="Folder for the MCAP logs.")] = Path("logs"),
+    sets: Annotated[list[str] | None, typer.Option("--set", help=SETS_HELP)] = None,
+    log_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--log-dir",
+            help="Folder of the logs: DIR/PROCESS/POS-METHOD-sSEED.mcap (default: logs). A log "
+            "already there is kept, renamed with its time.",
+            show_default=False,
+        ),
+    ] = None,
+    log: Annotated[
+        Path | None,
+        typer.Option("--log", help="The log file of a single trial (*.mcap), instead of --log-dir."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object per trial.")] = False,
     models: Annotated[
         Path | None,
@@ -262,24 +386,33 @@ def run(
         ),
     ] = None,
 ) -> None:
-    """Run a process on the simulated Panda; one MCAP log per trial."""
+    """Run a process on the simulated Panda; one log per trial.
+
+    Prints where each log went and the commands to look at it (inspect, plot).
+    """
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
-    from blendctl.recipe import load_recipe, resolve_process
-
-    # compiles the control kernels on a fresh install (seconds); Ctrl-C here is clean too
-    with _handled(interrupted=" before any trial started"):
-        from blendctl.executor import run_trial
+    from blendctl.control.kernel_cache import kernels_cached
+    from blendctl.recipe import load_with_overrides, models_dir, resolve_process
 
     with _handled():
+        if log is not None and log_dir is not None:
+            raise BlendctlError("--log names the log file, --log-dir a folder of logs: give one of them")
+        if log is not None and trials > 1:
+            raise BlendctlError(f"--log names one log file; --trials {trials} needs --log-dir (one log each)")
+        if log is not None and log.suffix != ".mcap":
+            raise BlendctlError(f"--log {log}: a run log's name ends in .mcap")
         path = resolve_process(process)
-        recipe = load_recipe(path)
+        recipe, text = load_with_overrides(path, sets or ())
         try:
             recipe.positions.get(pos)
         except KeyError as exc:
             raise BlendctlError(f"{process}: {exc.args[0]}") from None
-    text = path.read_text(encoding="utf-8")
-    from blendctl.recipe import models_dir
+
+    if not kernels_cached():  # a fresh install: the import below compiles them, silent otherwise
+        err.print("compiling the control kernels (first run only, about 15 s)...", highlight=False)
+    with _handled(interrupted=" before any trial started"):  # Ctrl-C while compiling is clean too
+        from blendctl.executor import run_trial
     from blendctl.switching.resolve import resolve_method
 
     model_dir = models or models_dir()
@@ -289,12 +422,14 @@ def run(
     )
     with _handled():
         method = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy).value
+    folder = log.parent if log is not None else (log_dir or Path("logs")) / recipe.name
     with _handled():
         try:
-            (log_dir / recipe.name).mkdir(parents=True, exist_ok=True)
+            folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise BlendctlError(f"--log-dir {log_dir}: cannot create a log folder ({exc.strerror})") from None
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            option = f"--log {log}" if log is not None else f"--log-dir {log_dir or 'logs'}"
+            raise BlendctlError(f"{option}: cannot create the log folder {folder} ({exc.strerror})") from None
+    metadata = {"overrides": json.dumps(list(sets))} if sets else None  # as a campaign's logs say
     horizon = sum(bo.timeout_s for bo in recipe.bos)
     results = []
     progress = Progress(
@@ -310,12 +445,29 @@ def run(
         for i in range(trials):
             trial_seed = seed + i
             task = progress.add_task(f"{recipe.name} {pos} {method} seed {trial_seed}", total=horizon, bo="")
-            log_path = log_dir / recipe.name / f"{stamp}-{pos}-{method}-s{trial_seed}.mcap"
+            log_path = log or folder / LOG_NAME.format(pos=pos, method=method, seed=trial_seed)
+            kept = _keep_earlier(log_path)
+            if kept is not None:
+                progress.console.print(
+                    f"[yellow]note:[/] kept the earlier {escape(log_path.name)} as {escape(str(kept))}",
+                    highlight=False,
+                    soft_wrap=True,
+                )
 
             def report(t_s: float, bo: str, task: TaskID = task) -> None:
                 progress.update(task, completed=t_s, bo=bo)
 
-            result = run_trial(recipe, text, pos, method, trial_seed, log_path, report, models_dir=model_dir)
+            result = run_trial(
+                recipe,
+                text,
+                pos,
+                method,
+                trial_seed,
+                log_path,
+                report,
+                models_dir=model_dir,
+                extra_metadata=metadata,
+            )
             progress.update(task, completed=horizon, bo=result.reason)
             results.append(result)
             if as_json:
@@ -332,6 +484,9 @@ def run(
             out.print(f"log of seed {r.seed}: {escape(r.log)}", highlight=False, soft_wrap=True)
         n_ok = sum(r.success for r in results)
         out.print(f"{n_ok}/{len(results)} trials succeeded")
+        out.print("next:", highlight=False)
+        for step in _next_steps(results[-1].log):
+            out.print(f"  {escape(step)}", highlight=False, soft_wrap=True)
     if not all(r.success for r in results):
         raise typer.Exit(1)
 
@@ -359,10 +514,11 @@ def record(
         int, typer.Option("--workers", min=1, help="Worker processes, shared by all variants.")
     ] = min(2, os.cpu_count() or 1),
 ) -> None:
-    """Record successful delayed-oracle runs at the training positions (training data, Sec. III.A).
+    """Record training runs with the delayed oracle.
 
-    Resumable: run the same command again after Ctrl-C or a crash; finished runs are kept and
-    noted failures skipped. The first --runs successes in attempt order are kept, whatever the workers.
+    The training data of Sec. III.A: successful runs at the training positions. Resumable: run
+    the same command again after Ctrl-C or a crash; finished runs are kept and noted failures
+    skipped. The first --runs successes in attempt order are kept, whatever the workers.
     """
     from rich.progress import (
         BarColumn,
@@ -445,9 +601,14 @@ def inspect(
         ),
     ] = False,
 ) -> None:
-    """Summarise a run log: metadata, events, outcome."""
+    """Summarise a run log: metadata, events, outcome.
+
+    Each event names its BO and, where it says, its cause: what ended a BO (detector,
+    threshold, true_end, pose_reached, risen_above, settled), a recovery's or a failure's reason.
+    """
     from blendctl.errors import LogError
     from blendctl.runlog import read_run, summarize
+    from blendctl.timeline import event_rows
 
     with _handled():
         try:
@@ -457,7 +618,7 @@ def inspect(
             for python, flag in CLI_WORDS.items():
                 msg = msg.replace(python, flag)
             raise LogError(msg) from None
-    summary = summarize(run)
+    summary = summarize(run) | {"events": event_rows(run)}  # each with its BO and cause
     if as_json:
         _json_line(summary | {"metadata": run.metadata})
         return
@@ -473,9 +634,12 @@ def inspect(
     out.print(table)
     events = Table(title="events")
     events.add_column("t \\[s]", justify="right")
-    events.add_column("kind")
-    for ev in summary.get("events", []):
-        events.add_row(f"{ev['t_s']:.3f}", ev["kind"])
+    for col in ("kind", "BO", "cause"):
+        events.add_column(col, overflow="fold")
+    for ev in summary["events"]:
+        t = ev["t_s"]
+        when = f"{t:.3f}" if isinstance(t, (int, float)) else "?"
+        events.add_row(when, *(escape(str(ev[k] or "")) for k in ("kind", "bo", "cause")))
     out.print(events)
 
 
@@ -489,8 +653,17 @@ def train(
         Path, typer.Option("--logs", help="Folder of labelled MCAP logs (searched recursively).")
     ] = Path("logs"),
     out_dir: Annotated[
-        Path, typer.Option("--out", help="Folder for the NAME.safetensors + NAME.json.")
-    ] = Path("models"),
+        Path,
+        typer.Option(
+            "--out",
+            help="Folder for the NAME.safetensors + NAME.json; run and campaign use them with "
+            "--models DIR. The shipped models/ only with --overwrite-shipped.",
+        ),
+    ] = Path("models-trained"),
+    overwrite_shipped: Annotated[
+        bool,
+        typer.Option("--overwrite-shipped", help="Allow --out to be the shipped models/ folder."),
+    ] = False,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the windows and weights.")] = 0,
     budget_s: Annotated[
         float | None,
@@ -516,8 +689,12 @@ def train(
         ),
     ] = None,
 ) -> None:
-    """Train the BiLSTM detectors on labelled logs (leaving one training position out at a time
-    to choose the epoch and to measure transfer) and write them to --out."""
+    """Train the BiLSTM detectors on labelled logs.
+
+    Leaves one training position out at a time to choose the epoch and to measure transfer, and
+    writes the models to --out (default: models-trained/, never the shipped models/ unless
+    --overwrite-shipped).
+    """
     from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
     from blendctl.memory.features import DEFAULT_TRANSFORM, TRANSFORMS
@@ -530,7 +707,16 @@ def train(
         TrainConfig,
         train_models,
     )
+    from blendctl.recipe import models_dir
 
+    shipped = models_dir()
+    if not overwrite_shipped and out_dir.resolve() == shipped.resolve():
+        raise _fail(
+            BlendctlError(
+                f"--out {out_dir} is the shipped models folder ({shipped}): choose another --out "
+                "(e.g. models-trained), or pass --overwrite-shipped to replace them"
+            )
+        )
     if transform is not None and transform not in TRANSFORMS:
         raise _fail(BlendctlError(f"--transform {transform!r}: choose one of {', '.join(TRANSFORMS)}"))
     if stride is not None:
@@ -583,6 +769,7 @@ def train(
         "Δt: fire time minus true end, each run replayed at the recipe's detector rate by the fold "
         "that did not train at its position"
     )
+    out.print(f"next: blendctl run PROCESS --models {escape(shlex.quote(str(out_dir)))}", highlight=False)
 
 
 def train_tables(sidecars: list[dict[str, Any]], seed: int, out_dir: Path) -> tuple[Table, Table]:
@@ -625,10 +812,11 @@ def train_tables(sidecars: list[dict[str, Any]], seed: int, out_dir: Path) -> tu
 def label(
     logs: Annotated[list[Path], typer.Argument(help="MCAP run logs, or folders searched for *.mcap.")],
 ) -> None:
-    """Label each BO's end from the signals; write <log>.labels.json beside each log.
+    """Label each BO's end in run logs from their signals.
 
-    Where a log holds the simulator's true ends, prints how far each label is from them, and a
-    summary per BO kind across the logs. Exit 2 if any log could not be labelled.
+    Writes <log>.labels.json beside each log. Where a log holds the simulator's true ends,
+    prints how far each label is from them, and a summary per BO kind across the logs. Exit 2
+    if any log could not be labelled.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -640,7 +828,7 @@ def label(
     for p in logs:
         paths += find_logs(p) if p.is_dir() else [p]
     if not paths:
-        err.print("[bold red]error:[/] no *.mcap logs found", highlight=False, soft_wrap=True)
+        _error("no *.mcap logs found")
         raise typer.Exit(2)
     done, failed = [], []
     progress = Progress(
@@ -697,10 +885,10 @@ def label(
             )
         out.print(summary)
     for msg in failed:
-        err.print(f"[bold red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
+        _error(msg)
     if failed:
         if len(paths) > 1:
-            err.print(f"{len(failed)} of {len(paths)} logs could not be labelled", highlight=False)
+            _error(f"{len(failed)} of {len(paths)} logs could not be labelled")
         raise typer.Exit(2)
 
 
@@ -752,10 +940,10 @@ def campaign(
         ),
     ] = None,
 ) -> None:
-    """Run the paper's protocol, variants x positions x methods on the same seeds (Sec. III).
+    """Run the paper's protocol: variants x positions x methods.
 
-    Resumable: run the same command again after Ctrl-C or a crash and only the missing runs run.
-    Then `blendctl report OUT`.
+    Every cell on the same seeds (Sec. III). Resumable: run the same command again after Ctrl-C
+    or a crash and only the missing runs run. Then `blendctl report OUT`.
     """
 
     from rich.progress import (
@@ -817,11 +1005,9 @@ def campaign(
         soft_wrap=True,
     )
     for name, msg in state.errors:
-        err.print(f"[bold red]run error:[/] {escape(name)}: {escape(msg)}", highlight=False, soft_wrap=True)
+        _error(f"run {name} raised: {msg}")
     if state.errors:
-        err.print(
-            f"{len(state.errors)} runs raised; run the same command again to retry them", highlight=False
-        )
+        _error(f"{len(state.errors)} runs raised; run the same command again to retry them")
         raise typer.Exit(1)
 
 
@@ -838,11 +1024,12 @@ def report(
     ] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG plots.")] = True,
 ) -> None:
-    """Rebuild the report from the logs alone: success (Wilson 95 % CIs), Table III, tank, failures, speed.
+    """Rebuild a campaign's report from its logs alone.
 
-    Logs that cannot count (corrupt, truncated, interrupted, another code version) are skipped and
-    named; exit 2 when nothing usable is left, or when learned runs of different models (by their
-    files' SHA-256) would be pooled.
+    Success rates (Wilson 95 % CIs), Table III, tank, failures, speed. Logs that cannot count
+    (corrupt, truncated, interrupted, another code version) are skipped and named; exit 2 when
+    nothing usable is left, or when learned runs of different models (by their files' SHA-256)
+    would be pooled.
     """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -881,7 +1068,11 @@ def plot(
     log: Annotated[Path, typer.Argument(help="An MCAP run log (a truncated one plots too).")],
     png: Annotated[Path | None, typer.Option("--out", help="PNG to write (default: beside the log).")] = None,
 ) -> None:
-    """Draw one run's blend weights, E_KE, E_PE, tank energy, detector and BO marks (Fig. 4 / Fig. 5)."""
+    """Plot a run log: weights, energies, tank, detector.
+
+    Fig. 4 / Fig. 5 of the paper for one run: blend weights, E_KE, E_PE, the tank's energy, the
+    detector, and the BO marks (each BO end labelled by its cause).
+    """
     from blendctl.experiments.plot import plot_run
 
     target = png or log.with_suffix(".png")

@@ -32,7 +32,7 @@ from blendctl.referee import RunEnded
 from blendctl.runlog import Event
 from blendctl.state import F64, RobotState
 from blendctl.switching.base import SwitchInput
-from blendctl.vocabulary import EventKind
+from blendctl.vocabulary import EndCause, EventKind
 
 __all__ = ["BOSequencer", "Command", "Event", "Hold", "Slot", "Switcher", "gains_of"]
 
@@ -49,8 +49,8 @@ class Switcher(Protocol):
         """A new BO became current."""
         ...
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
-        """Whether the current BO is done at this step."""
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
+        """What ends the current BO at this step; None while it goes on."""
         ...
 
 
@@ -359,10 +359,12 @@ class BOSequencer:
         slot = self.slots[self.current]
         assert slot.ctx is not None  # invariant: the current BO has started
         inp = SwitchInput(slot.bo, t_s - slot.start_t, state, pqm, *self._goal)
-        if not self._policy.done(inp, slot.ctx.start_position):
+        cause = self._policy.done(inp, slot.ctx.start_position)
+        if cause is None:
             return
         self.bo_end_times_s.append(t_s)
-        events.append(Event(EventKind.BO_END, {"index": self.current, "bo": slot.bo.label, "tank_j": tank_j}))
+        end = {"index": self.current, "bo": slot.bo.label, "tank_j": tank_j, "cause": str(cause)}
+        events.append(Event(EventKind.BO_END, end))
         if self.current == self.n_bos - 1:  # the process is finished: hold from this step on
             self.finished_at_s = t_s
             self.hold = Hold(self._hold_stiffness, state)

@@ -12,10 +12,12 @@ The loop writes the BO sequence as ``/events`` (:class:`~blendctl.vocabulary.Eve
   robot's); ``process_end`` follows the last BO's ``bo_end``.
 
 :func:`bo_timeline` turns these into one :class:`BOSpan` per BO of the log's recipe, the first
-event of each kind counting. :func:`run_recipe` and :func:`run_dt_s` give the recipe and the
-time step the log was written with, and :func:`find_logs` is the one rule for finding run logs in
-a folder. Everything here reads the loaded :class:`~blendctl.runlog.RunLog` only: no torch,
-numba or mujoco, so that the labeller, the training data, the report and the plots can share it.
+event of each kind counting (with what ended it: the ``bo_end``'s ``cause``), and
+:func:`event_rows` names each event's BO and cause for ``inspect``. :func:`run_recipe` and
+:func:`run_dt_s` give the recipe and the time step the log was written with, and
+:func:`find_logs` is the one rule for finding run logs in a folder. Everything here reads the
+loaded :class:`~blendctl.runlog.RunLog` only: no torch, numba or mujoco, so that the labeller,
+the training data, the report and the plots can share it.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from blendctl.recipe import Recipe, parse_recipe
 from blendctl.runlog import RunLog
 from blendctl.vocabulary import EventKind
 
-__all__ = ["BOSpan", "bo_timeline", "find_logs", "process_end_s", "run_dt_s", "run_recipe"]
+__all__ = ["BOSpan", "bo_timeline", "event_rows", "find_logs", "process_end_s", "run_dt_s", "run_recipe"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +52,9 @@ class BOSpan:
             hard switch, the ``blend_end`` into it after a blend.
         end_s: Its ``bo_end``, the switching policy's decision that it is done [s].
         true_end_s: The first ``true_end`` event of its index, the simulator's truth [s].
+        end_cause: What ended it, its ``bo_end``'s ``cause`` (an
+            :class:`~blendctl.vocabulary.EndCause` value); ``None`` without one (a log written
+            before bo_end named its cause, or no ``bo_end``).
     """
 
     index: int
@@ -59,6 +64,7 @@ class BOSpan:
     current_s: float | None
     end_s: float | None
     true_end_s: float | None
+    end_cause: str | None = None
 
     @property
     def blended_in(self) -> bool:
@@ -149,6 +155,7 @@ def bo_timeline(run: RunLog) -> list[BOSpan]:
     start: dict[int, float] = {}
     current: dict[int, float] = {}
     end: dict[int, float] = {}
+    cause: dict[int, str] = {}
     true_end: dict[int, float] = {}
     blending: int | None = None  # dst of the blend under way: blend_end names no index
     for i, ev in enumerate(run.events):
@@ -171,13 +178,55 @@ def bo_timeline(run: RunLog) -> list[BOSpan]:
             blending = index
             start.setdefault(index, t)
         elif kind is EventKind.BO_END:
+            if index not in end and isinstance(ev.get("cause"), str):
+                cause[index] = ev["cause"]
             end.setdefault(index, t)
         else:  # EventKind.TRUE_END
             true_end.setdefault(index, t)
     return [
-        BOSpan(k, labels[k], bo.kind, start.get(k), current.get(k), end.get(k), true_end.get(k))
+        BOSpan(k, labels[k], bo.kind, start.get(k), current.get(k), end.get(k), true_end.get(k), cause.get(k))
         for k, bo in enumerate(bos)
     ]
+
+
+def event_rows(run: RunLog) -> list[dict[str, Any]]:
+    """Each event of the log as ``{"kind", "t_s", "bo", "cause"}``, for ``blendctl inspect``.
+
+    ``bo`` names the BO the event is about: the one it names (``bo``, ``index``; a blend's
+    ``dst``; a recovery's ``from_bo``), else the BO current at that time (``hold`` after
+    ``process_end``); ``None`` before the first BO. ``cause`` says why, where the event says:
+    a ``bo_end``'s :class:`~blendctl.vocabulary.EndCause`, a ``recovery``'s or an outcome's
+    ``reason`` (``bo_timeout``, ``no_progress``, ...), a disturbance's ``what``. Labels come from
+    the metadata's ``bo_labels`` (no recipe is parsed: an old log reads too).
+    """
+    labels = run.metadata.get("bo_labels", "").split(",")
+
+    def label(index: object) -> str | None:
+        if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(labels):
+            return None
+        return labels[index] or None
+
+    rows: list[dict[str, Any]] = []
+    current: str | None = None
+    for ev in run.events:
+        kind = ev.get("kind")
+        named = ev.get("bo") if isinstance(ev.get("bo"), str) else None
+        if kind == EventKind.BLEND_START:
+            named = label(ev.get("dst"))
+        elif kind == EventKind.RECOVERY:
+            named = ev.get("from_bo") if isinstance(ev.get("from_bo"), str) else label(ev.get("src"))
+        elif kind in (EventKind.BO_START, EventKind.BO_END, EventKind.TRUE_END):
+            named = named or label(ev.get("index"))
+        else:  # a disturbance's index counts disturbances, not BOs
+            named = named if kind == EventKind.BLEND_END else None
+        if kind in (EventKind.BO_START, EventKind.BLEND_END) and named is not None:
+            current = named
+        elif kind == EventKind.PROCESS_END:
+            current = "hold"
+        why = next((ev[k] for k in ("cause", "reason", "what") if isinstance(ev.get(k), str)), None)
+        why = None if why == kind else why  # a success's reason is "success"
+        rows.append({"kind": kind, "t_s": ev.get("t_s"), "bo": named or current, "cause": why})
+    return rows
 
 
 def process_end_s(run: RunLog) -> float | None:

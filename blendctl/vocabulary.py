@@ -39,7 +39,9 @@ class EventKind(StrEnum):
     BO_START = "bo_start"
     """A BO becomes current (``index``, ``bo``, ``tank_j``)."""
     BO_END = "bo_end"
-    """The switching policy ends the current BO (``index``, ``bo``, ``tank_j``)."""
+    """The switching policy ends the current BO (``index``, ``bo``, ``tank_j``, ``cause``: an
+    :class:`EndCause`). A BO that fails (timeout, no progress) has none: a ``recovery`` or the
+    run's ``failure`` event says why it stopped."""
     BLEND_START = "blend_start"
     """The sigmoid blend from ``src`` to ``dst`` begins, (14)-(19)."""
     BLEND_END = "blend_end"
@@ -54,6 +56,34 @@ class EventKind(StrEnum):
     """A declared disturbance begins (``what``: fixture_shift or push, and what was drawn)."""
     DISTURBANCE_END = "disturbance_end"
     """A disturbance is over (for a fixture shift: the fixture's true pose after it)."""
+
+
+class EndCause(StrEnum):
+    """What ended a BO: the ``cause`` of its ``bo_end`` event, decided by the switching policy."""
+
+    DETECTOR = "detector"
+    """Learned switching: the moving average of the BO's detector exceeded delta, (13)."""
+    THRESHOLD = "threshold"
+    """The baseline: the tool tip crossed the BO's position threshold (Sec. III.B.4)."""
+    TRUE_END = "true_end"
+    """The oracle: the simulator's ground truth marked the BO done (the delayed oracle: after its hold)."""
+    POSE_REACHED = "pose_reached"
+    """The recipe condition ``pose_reached``: the tool tip arrived at the BO's target."""
+    RISEN_ABOVE = "risen_above"
+    """The recipe condition ``risen_above``: the tool tip rose above a height."""
+    SETTLED = "settled"
+    """The recipe condition ``settled``: the BO ran its time and the tool tip came to rest."""
+
+
+END_CAUSE_WORDS: dict[EndCause, str] = {
+    EndCause.DETECTOR: "detector fire",
+    EndCause.THRESHOLD: "position threshold",
+    EndCause.TRUE_END: "true end (oracle)",
+    EndCause.POSE_REACHED: "pose reached",
+    EndCause.RISEN_ABOVE: "risen above",
+    EndCause.SETTLED: "settled",
+}
+"""What ``inspect`` and ``plot`` call each :class:`EndCause`."""
 
 
 class Outcome(StrEnum):

@@ -315,13 +315,13 @@ def _cli(*args: str | Path) -> subprocess.CompletedProcess[str]:
 
 
 def _blocks(stderr: str) -> dict[str, str]:
-    """Split validate's stderr into one message block per file: ``PATH: invalid recipe``, then one
-    ``PATH[:LINE[:COLUMN]]: [field: ]message`` line per problem, kept without its ``PATH:``."""
+    """Split validate's stderr into one message block per file: ``error: PATH: invalid recipe``,
+    then one ``PATH[:LINE[:COLUMN]]: [field: ]message`` line per problem, kept without its ``PATH:``."""
     blocks: dict[str, str] = {}
     current = None
     for line in stderr.splitlines():
-        if line.endswith(": invalid recipe") and not line.startswith(" "):
-            current = line.removesuffix(": invalid recipe")
+        if line.startswith("error: ") and line.endswith(": invalid recipe"):
+            current = line.removeprefix("error: ").removesuffix(": invalid recipe")
             blocks[current] = ""
         elif current is not None and line.startswith(f"{current}:"):
             blocks[current] += line.removeprefix(f"{current}:") + "\n"

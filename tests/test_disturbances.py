@@ -29,7 +29,7 @@ from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
 from blendctl.switching.oracle import OraclePolicy
 from blendctl.timeline import bo_timeline
-from blendctl.vocabulary import EventKind, Method
+from blendctl.vocabulary import EndCause, EventKind, Method
 
 
 def _data(name: str) -> dict[str, Any]:
@@ -155,9 +155,9 @@ class _MissesTheHole(OraclePolicy):
         if bo.kind == "find_hole":
             self._starts += 1
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
         if inp.bo.kind == "find_hole" and self._starts <= self._misses:
-            return True  # a wrong switch: the peg is still on the flat
+            return EndCause.DETECTOR  # a wrong switch: the peg is still on the flat
         return super().done(inp, start_position)
 
 
@@ -187,7 +187,7 @@ def test_a_run_made_to_miss_is_recovered_and_completes(tmp_path: Path) -> None:
 
     fig, ax = plt.subplots()
     run = read_run(log)
-    labels = [h.get_label() for h in _mark_events([ax], run, bo_timeline(run), "switch")]
+    labels = [h.get_label() for h in _mark_events([ax], run, bo_timeline(run))]
     plt.close(fig)
     assert "recovery (back to an earlier BO)" in labels
 

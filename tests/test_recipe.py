@@ -18,7 +18,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from blendctl import recipe as rc
-from blendctl.errors import RecipeError
+from blendctl.errors import BlendctlError, RecipeError
 from blendctl.recipe import (
     MODEL_FOR_KIND,
     Pose,
@@ -352,6 +352,8 @@ def test_resolve_process(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Non
     (tmp_path / "touch").mkdir()  # a folder of that name in the working directory does not win
     assert resolve_process("touch") == recipes_dir() / "touch.yaml"
     assert resolve_process("mine.yaml") == Path("mine.yaml")
-    with pytest.raises(RecipeError) as info:
+    with pytest.raises(BlendctlError, match="unknown process 'no_such_process'") as info:
         resolve_process("no_such_process")
-    assert "touch" in info.value.problems[0][1]
+    assert "touch" in str(info.value) and "did you mean" not in str(info.value)  # nothing close
+    with pytest.raises(BlendctlError, match=r"unknown process 'usv'; did you mean 'usb'\?"):
+        resolve_process("usv")

@@ -16,7 +16,7 @@ from blendctl.referee import RunEnded
 from blendctl.sequencer import BOSequencer, Command
 from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
-from blendctl.vocabulary import EventKind
+from blendctl.vocabulary import EndCause, EventKind
 
 DT = 1e-3  # the tests' own control period [s]
 POST_ROLL_S = 0.05
@@ -34,10 +34,10 @@ class ScriptedPolicy:
     def bo_started(self, index: int, bo: BO) -> None:
         self.started.append((index, bo.label))
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
         self.asked.append((inp.bo.label, inp.t_in_bo_s))
         index = [label for _, label in self.started].index(inp.bo.label)
-        return inp.t_in_bo_s >= self.ends_s[index] - 1e-12
+        return EndCause.SETTLED if inp.t_in_bo_s >= self.ends_s[index] - 1e-12 else None
 
 
 def make_sequencer(recipe: Recipe, policy: ScriptedPolicy) -> BOSequencer:
@@ -110,6 +110,7 @@ def test_blend_follows_the_sigmoid_and_ends_with_the_next_bo_current(two_bos: Re
         (round(k_end * DT, 6), EventKind.BLEND_END),
     ]
     assert ev[2][2] == {"src": 0, "dst": 1} and ev[3][2] == {"bo": second}
+    assert ev[1][2]["cause"] == EndCause.SETTLED  # the bo_end says what the policy saw
     assert policy.started == [(0, first), (1, second)]
     # during the blend: w = (1 - alpha, alpha) of (15)-(17), the policy is not asked
     blend = [(t, c) for t, c in steps if c.active_bo == 0 and round(t, 6) >= 0.02]

@@ -11,9 +11,9 @@ e) only for runs with a detector: its raw output y_hat, the moving average of Ta
 
 Every panel carries the same marks, from the log's BO timeline (:mod:`blendctl.timeline`): BO
 boundaries (``bo_start``, ``blend_start``, ``blend_end``) as thin grey lines with the blends
-shaded, each BO's switching decision (``bo_end``: the detector's fire for learned switching, else
-the switch) and the ground-truth BO ends (``true_end``), and the post-roll hold shaded after
-``process_end``.
+shaded, each BO's switching decision (``bo_end``, labelled by its ``cause``: a detector fire, a
+pose reached, a position threshold, the oracle's true end, ...) and the ground-truth BO ends
+(``true_end``), and the post-roll hold shaded after ``process_end``.
 
 Lines are min/max decimated to at most ``max_points`` points: every bucket of samples keeps
 its smallest and largest value (and a NaN if it holds one), so spikes (a contact onset in E_KE,
@@ -39,7 +39,7 @@ from blendctl.errors import BlendctlError, LogError
 from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog, read_run
 from blendctl.timeline import BOSpan, bo_timeline, process_end_s, run_recipe
-from blendctl.vocabulary import PQM_NAMES, EventKind, Method, Outcome
+from blendctl.vocabulary import END_CAUSE_WORDS, PQM_NAMES, EndCause, EventKind, Outcome
 
 WIDTH_IN = 11.0
 """Figure width [in]."""
@@ -56,6 +56,16 @@ _E_PE = PQM_NAMES.index("e_pe")
 # Marks lie under the data lines (zorder 2); a true end is drawn over a switch at the same time.
 _BOUNDARY: dict[str, Any] = {"color": "0.55", "lw": 0.7, "ls": "-", "zorder": 1.2}
 _SWITCH: dict[str, Any] = {"color": "tab:red", "lw": 1.3, "ls": "-", "zorder": 1.4}
+_SWITCH_LS: dict[str | None, Any] = {
+    EndCause.DETECTOR: "-",
+    EndCause.THRESHOLD: "-",
+    EndCause.TRUE_END: "-",
+    EndCause.POSE_REACHED: (0, (6, 2)),
+    EndCause.RISEN_ABOVE: (0, (1, 1.5)),
+    EndCause.SETTLED: (0, (4, 1, 1, 1)),
+}
+"""Line style of a BO end by its cause: solid for the switching method's own decision, dashed
+or dotted for a recipe condition; an unknown or unlogged cause is drawn solid."""
 _TRUE_END: dict[str, Any] = {"color": "black", "lw": 1.1, "ls": (0, (3, 2)), "zorder": 1.6}
 _RECOVERY: dict[str, Any] = {"color": "tab:green", "lw": 2.0, "ls": "-", "zorder": 1.7}
 _DISTURBANCE: dict[str, Any] = {"color": "tab:purple", "lw": 1.4, "ls": "-.", "zorder": 1.7}
@@ -186,8 +196,7 @@ def plot_run(log: RunLog | Path | str, out_png: Path, *, max_points: int = 4000)
     if detector is not None and has_detector:
         _detector_panel(axes[4], run, recipe, detector, line)
 
-    fire = "detector fire" if run.metadata.get("method") == Method.LEARNED else "switch"
-    marks = _mark_events(axes, run, timeline, fire)
+    marks = _mark_events(axes, run, timeline)
     if marks:
         axes[1].legend(
             handles=marks,
@@ -288,14 +297,22 @@ def _threshold_per_step(run: RunLog, recipe: Recipe, n_bos: int) -> np.ndarray |
     return table[idx]
 
 
-def _mark_events(
-    axes: Sequence[Axes], run: RunLog, timeline: Sequence[BOSpan], fire: str
-) -> list[Line2D | Patch]:
+def end_label(cause: str | None) -> str:
+    """The legend entry of a BO end (``bo_end``) by its ``cause``: ``BO end: detector fire``, ...;
+    a log written before bo_end named its cause says so."""
+    try:
+        return f"BO end: {END_CAUSE_WORDS[EndCause(cause or '')]}"
+    except ValueError:
+        return "BO end (cause not logged)" if cause is None else f"BO end: {cause}"
+
+
+def _mark_events(axes: Sequence[Axes], run: RunLog, timeline: Sequence[BOSpan]) -> list[Line2D | Patch]:
     """Draw the BO timeline's marks on every panel; return legend handles for the kinds present."""
     t_end = float(run.t_s[-1])
     spans: list[tuple[float, float, dict[str, Any]]] = []
     lines: list[tuple[float, dict[str, Any]]] = []
     seen: set[str] = set()
+    causes: dict[str | None, dict[str, Any]] = {}  # the BO ends' causes, in order of appearance
     for bo in timeline:
         if bo.start_s is None:
             continue
@@ -309,8 +326,9 @@ def _mark_events(
         else:
             seen.add(EventKind.BO_START)
         if bo.end_s is not None:
-            seen.add(EventKind.BO_END)
-            lines.append((bo.end_s, _SWITCH))
+            style = _SWITCH | {"ls": _SWITCH_LS.get(bo.end_cause, "-")}
+            causes.setdefault(bo.end_cause, style)
+            lines.append((bo.end_s, style))
     for bo in timeline:  # the truth may come late (after the switch): marked wherever it lies
         if bo.true_end_s is not None:
             seen.add(EventKind.TRUE_END)
@@ -342,8 +360,8 @@ def _mark_events(
         handles.append(Line2D([], [], **_BOUNDARY, label=boundary))
     if EventKind.BLEND_START in seen:
         handles.append(Patch(**_BLEND_SHADE, label="blend"))
-    if EventKind.BO_END in seen:
-        handles.append(Line2D([], [], **_SWITCH, label=fire))
+    for cause, style in causes.items():
+        handles.append(Line2D([], [], **style, label=end_label(cause)))
     if EventKind.TRUE_END in seen:
         handles.append(Line2D([], [], **_TRUE_END, label="true BO end"))
     if EventKind.PROCESS_END in seen:

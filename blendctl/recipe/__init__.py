@@ -19,6 +19,7 @@ from __future__ import annotations
 from blendctl.recipe.loading import load_recipe, parse_recipe
 from blendctl.recipe.overrides import (
     apply_overrides,
+    load_with_overrides,
     models_dir,
     parse_override,
     recipes_dir,
@@ -109,6 +110,7 @@ __all__ = [
     "disturbance_bo",
     "json_schema",
     "load_recipe",
+    "load_with_overrides",
     "models_dir",
     "parse_override",
     "parse_recipe",

@@ -5,12 +5,14 @@ Imports nothing heavy (PyYAML only, besides this package).
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
 
-from blendctl.errors import RecipeError
-from blendctl.recipe.loading import as_json_types, compose_yaml, parse_recipe
+from blendctl.errors import BlendctlError, RecipeError
+from blendctl.recipe.loading import as_json_types, compose_yaml, load_recipe, parse_recipe
 from blendctl.recipe.schema import Recipe
 
 
@@ -84,6 +86,22 @@ def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recip
     return parse_recipe(new_text, f"{source} with " + ", ".join(overrides)), new_text
 
 
+def load_with_overrides(path: Path, overrides: Sequence[str]) -> tuple[Recipe, str]:
+    """The recipe file ``path`` with ``--set KEY=VALUE`` overrides, and the YAML a run stores.
+
+    The file's own problems come first, with its own line numbers; then :func:`apply_overrides`
+    (the same code path as ``campaign --set``). Without overrides the file's text is returned.
+
+    Raises:
+        RecipeError: The file, an override, or the overridden recipe is invalid.
+    """
+    recipe = load_recipe(path)
+    text = path.read_text(encoding="utf-8")
+    if not overrides:
+        return recipe, text
+    return apply_overrides(text, list(overrides), path.name)
+
+
 def _shipped_dir(folder: str) -> Path:
     """A folder shipped with blendctl (``recipes``, ``models``): where the installed package holds it.
 
@@ -108,7 +126,12 @@ def models_dir() -> Path:
 
 
 def resolve_process(process: str) -> Path:
-    """Map a process name (``usb``) or a path to a recipe file (a shipped name wins over a folder)."""
+    """Map a process name (``usb``) or a path to a recipe file (a shipped name wins over a folder).
+
+    Raises:
+        BlendctlError: No such process or file: ``unknown process 'usv'; did you mean 'usb'?``,
+            naming the shipped processes.
+    """
     p = Path(process)
     if p.is_file() or p.suffix in (".yaml", ".yml"):
         return p
@@ -118,9 +141,14 @@ def resolve_process(process: str) -> Path:
         return candidate
     if p.exists():
         return p
-    known = ", ".join(sorted(f.stem for f in folder.glob("*.yaml")))
+    known = sorted(f.stem for f in folder.glob("*.yaml"))
     if not known:
         state = "holds no *.yaml file" if folder.is_dir() else "does not exist"
-        what = f"no such process or file, and no recipe is shipped: {folder} {state} (incomplete install?)"
-        raise RecipeError(process, [("<process>", what)])
-    raise RecipeError(process, [("<process>", f"no such process or file; shipped processes are: {known}")])
+        raise BlendctlError(
+            f"unknown process {process!r}, and no recipe is shipped: {folder} {state} (incomplete install?)"
+        )
+    close = difflib.get_close_matches(process, known, n=1)  # similarity >= 0.6: usv to usb
+    guess = f"; did you mean {close[0]!r}?" if close else ""
+    raise BlendctlError(
+        f"unknown process {process!r}{guess} (shipped: {', '.join(known)}; or give a recipe file)"
+    )

@@ -12,7 +12,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.control.poses import orientation_error
 from blendctl.state import F64, RobotState
-from blendctl.vocabulary import Method
+from blendctl.vocabulary import EndCause, Method
 
 
 class SwitchInput(NamedTuple):
@@ -58,6 +58,15 @@ def condition_met(
     return inp.t_in_bo_s >= cond.duration_s and speed < cond.max_speed_m_s
 
 
+def condition_cause(inp: SwitchInput, start_position: F64) -> EndCause | None:
+    """The BO's recipe condition as an end: its :class:`EndCause` when declared and met, else None."""
+    cond = inp.bo.termination.condition
+    if cond is None:
+        return None
+    target = bo_final_target(inp.bo, inp.goal_position, start_position)
+    return EndCause(cond.kind) if condition_met(cond, inp, target) else None
+
+
 def missing_models(recipe: rc.Recipe, models_dir: Path) -> list[str]:
     """Table II models the recipe needs that ``models_dir`` lacks (no ``NAME.safetensors``)."""
     names = {bo.termination.learned.model for bo in recipe.bos if bo.termination.learned is not None}
@@ -88,8 +97,8 @@ class SwitchingPolicy(ABC):
         """The run ended (release threads or other resources)."""
 
     @abstractmethod
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
-        """Whether the current BO is done at this step."""
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
+        """What ends the current BO at this step (the ``cause`` of its ``bo_end``); None while it goes on."""
 
     def detector_output(self) -> tuple[float, float]:
         """Latest detector output and its moving average, for the log (NaN when there is none)."""

@@ -6,8 +6,8 @@ import numpy as np
 
 from blendctl import recipe as rc
 from blendctl.state import F64
-from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target, condition_met
-from blendctl.vocabulary import Method
+from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target, condition_cause
+from blendctl.vocabulary import EndCause, Method
 
 AXES: dict[str, list[int]] = {"x": [0], "y": [1], "z": [2], "xy": [0, 1], "xyz": [0, 1, 2]}
 
@@ -25,12 +25,11 @@ class BaselinePolicy(SwitchingPolicy):
     name = Method.BASELINE
     blends = False
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
         """Position threshold of the recipe, else the recipe condition."""
-        target = bo_final_target(inp.bo, inp.goal_position, start_position)
         th = inp.bo.termination.baseline
-        if th is not None:
-            origin = inp.goal_position if th.relative_to == "position" else target
-            return threshold_crossed(th, inp.state.position, origin)
-        cond = inp.bo.termination.condition
-        return cond is not None and condition_met(cond, inp, target)
+        if th is None:
+            return condition_cause(inp, start_position)
+        target = bo_final_target(inp.bo, inp.goal_position, start_position)
+        origin = inp.goal_position if th.relative_to == "position" else target
+        return EndCause.THRESHOLD if threshold_crossed(th, inp.state.position, origin) else None

@@ -26,11 +26,10 @@ from blendctl.state import F64
 from blendctl.switching.base import (
     SwitchingPolicy,
     SwitchInput,
-    bo_final_target,
-    condition_met,
+    condition_cause,
     missing_models,
 )
-from blendctl.vocabulary import INPUT_SIZE, WINDOW, Method
+from blendctl.vocabulary import INPUT_SIZE, WINDOW, EndCause, Method
 
 SWITCH_INTERVAL_S = 5e-4
 """Python's thread switch interval while a pipelined detector runs [s] (see ``__init__``)."""
@@ -119,12 +118,14 @@ class LearnedPolicy(SwitchingPolicy):
         self._calls = 0
         self._raw = self._smoothed = math.nan
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
         """Detector every N steps with the moving average and threshold, else the recipe condition."""
         if self._trigger is None:
-            cond = inp.bo.termination.condition
-            target = bo_final_target(inp.bo, inp.goal_position, start_position)
-            return cond is not None and condition_met(cond, inp, target)
+            return condition_cause(inp, start_position)
+        return EndCause.DETECTOR if self._fired() else None
+
+    def _fired(self) -> bool:
+        """Whether the detector's moving average exceeds delta at this step (13)."""
         self._calls += 1
         if self._calls % self._every or self._filled < WINDOW:
             return False

@@ -7,8 +7,8 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64
-from blendctl.switching.base import SwitchingPolicy, SwitchInput, bo_final_target, condition_met
-from blendctl.vocabulary import TRUE_END_FLAG, Method
+from blendctl.switching.base import SwitchingPolicy, SwitchInput, condition_cause
+from blendctl.vocabulary import TRUE_END_FLAG, EndCause, Method
 
 
 def true_end(bo: rc.BO, truth: dict[str, bool]) -> bool | None:
@@ -29,15 +29,12 @@ class OraclePolicy(SwitchingPolicy):
     def __init__(self, truth: GroundTruth) -> None:
         self._truth = truth
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
         """True end event, else the recipe condition."""
         event = true_end(inp.bo, self._truth.flags)
         if event is not None:
-            return event
-        cond = inp.bo.termination.condition
-        if cond is None:
-            return False
-        return condition_met(cond, inp, bo_final_target(inp.bo, inp.goal_position, start_position))
+            return EndCause.TRUE_END if event else None
+        return condition_cause(inp, start_position)
 
 
 class DelayedOraclePolicy(OraclePolicy):
@@ -66,10 +63,11 @@ class DelayedOraclePolicy(OraclePolicy):
         self._seen_at = None
         self._hold = float(self._rng.uniform(*self._hold_range))
 
-    def done(self, inp: SwitchInput, start_position: F64) -> bool:
+    def done(self, inp: SwitchInput, start_position: F64) -> EndCause | None:
         """The true end happened at least the hold ago (recipe condition where there is none)."""
         if TRUE_END_FLAG.get(inp.bo.kind) is None:
             return super().done(inp, start_position)
         if self._seen_at is None and super().done(inp, start_position):
             self._seen_at = inp.t_in_bo_s
-        return self._seen_at is not None and inp.t_in_bo_s - self._seen_at >= self._hold
+        held = self._seen_at is not None and inp.t_in_bo_s - self._seen_at >= self._hold
+        return EndCause.TRUE_END if held else None
