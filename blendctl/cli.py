@@ -231,7 +231,7 @@ SETS_HELP = (
 @app.command()
 def validate(
     recipes: Annotated[list[Path], typer.Argument(help="Recipe YAML files to check.")],
-    sets: Annotated[list[str] | None, typer.Option("--set", help=SETS_HELP)] = None,
+    sets: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help=SETS_HELP)] = None,
 ) -> None:
     """Check recipe files, naming each problem's file and line.
 
@@ -362,11 +362,12 @@ def run(
         int, typer.Option("--seed", min=0, help="Seed of the first trial (>= 0); trial i uses seed + i.")
     ] = 1,
     trials: Annotated[int, typer.Option("--trials", min=1, help="Number of trials.")] = 1,
-    sets: Annotated[list[str] | None, typer.Option("--set", help=SETS_HELP)] = None,
+    sets: Annotated[list[str] | None, typer.Option("--set", metavar="KEY=VALUE", help=SETS_HELP)] = None,
     log_dir: Annotated[
         Path | None,
         typer.Option(
             "--log-dir",
+            metavar="DIR",
             help="Folder of the logs: DIR/PROCESS/POS-METHOD-sSEED.mcap (default: logs). A log "
             "already there is kept, renamed with its time.",
             show_default=False,
@@ -374,7 +375,9 @@ def run(
     ] = None,
     log: Annotated[
         Path | None,
-        typer.Option("--log", help="The log file of a single trial (*.mcap), instead of --log-dir."),
+        typer.Option(
+            "--log", metavar="FILE", help="The log file of a single trial (*.mcap), instead of --log-dir."
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object per trial.")] = False,
     models: Annotated[
@@ -923,8 +926,8 @@ def campaign(
         list[str] | None,
         typer.Option(
             "--set",
-            help="Recipe override KEY=VALUE for every variant (repeatable), e.g. "
-            "simulation.randomisation.fixture_offset_m=0.005.",
+            metavar="KEY=VALUE",
+            help=SETS_HELP + " Applied to every variant.",
         ),
     ] = None,
     backend: Annotated[str, typer.Option("--backend", help="local (process pool) or dask.")] = "local",

@@ -26,7 +26,7 @@ import pytest
 from typer.testing import CliRunner
 
 from blendctl.cli import app
-from blendctl.errors import RecipeError
+from blendctl.errors import BlendctlError
 from blendctl.recipe import resolve_process
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,7 +82,7 @@ def test_unknown_process_without_recipes_names_the_folder(
 ) -> None:
     monkeypatch.setattr("blendctl.recipe.overrides.recipes_dir", lambda: tmp_path)
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(RecipeError, match=f"no recipe is shipped: {tmp_path} holds no"):
+    with pytest.raises(BlendctlError, match=f"no recipe is shipped: {tmp_path} holds no"):
         resolve_process("usb")
 
 

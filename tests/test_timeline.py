@@ -19,8 +19,16 @@ from blendctl.errors import LogError
 from blendctl.executor import run_trial
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import RunLog, RunLogWriter, read_run
-from blendctl.timeline import BOSpan, bo_timeline, find_logs, process_end_s, run_dt_s, run_recipe
-from blendctl.vocabulary import EventKind, Method
+from blendctl.timeline import (
+    BOSpan,
+    bo_timeline,
+    event_rows,
+    find_logs,
+    process_end_s,
+    run_dt_s,
+    run_recipe,
+)
+from blendctl.vocabulary import EndCause, EventKind, Method
 
 USB_TEXT = (recipes_dir() / "usb.yaml").read_text(encoding="utf-8")
 USB_LABELS = "move_to_pose,establish_contact,find_socket,plug,unplug"
@@ -118,6 +126,40 @@ def test_first_event_counts_and_foreign_events_are_ignored(tmp_path: Path) -> No
     bad = dataclasses.replace(run, events=[*run.events, {"t_s": math.inf, "kind": EventKind.BO_END}])
     with pytest.raises(LogError, match=r"event 12 \(bo_end\) has no finite t_s"):
         bo_timeline(bad)
+
+
+def test_event_rows_name_each_events_bo_and_its_cause(tmp_path: Path) -> None:
+    """What ``inspect`` shows: the BO each event is about, and why where the event says."""
+    events: list[Event] = [
+        (0.0, EventKind.BO_START, {"index": 0, "bo": "move_to_pose"}),
+        (2.0, EventKind.BO_END, {"index": 0, "bo": "move_to_pose", "cause": EndCause.POSE_REACHED}),
+        (2.0, EventKind.BLEND_START, {"src": 0, "dst": 1}),
+        (2.5, EventKind.BLEND_END, {"bo": "establish_contact"}),
+        (2.7, EventKind.DISTURBANCE, {"what": "push", "index": 0}),  # index: the disturbance's
+        (3.4, EventKind.BO_END, {"index": 1, "cause": EndCause.DETECTOR}),  # no label: from the index
+        (3.4, EventKind.BLEND_START, {"src": 1, "dst": 2}),
+        (3.9, EventKind.BLEND_END, {"bo": "find_socket"}),
+        (5.0, EventKind.RECOVERY, {"reason": "no_progress", "src": 2, "from_bo": "find_socket", "dst": 0}),
+        (5.0, EventKind.BLEND_START, {"src": 2, "dst": 0}),
+    ]
+    run = _log(tmp_path / "rows.mcap", events)
+    rows = [(r["kind"], r["bo"], r["cause"]) for r in event_rows(run)]
+    assert rows == [
+        ("bo_start", "move_to_pose", None),
+        ("bo_end", "move_to_pose", "pose_reached"),
+        ("blend_start", "establish_contact", None),
+        ("blend_end", "establish_contact", None),
+        ("disturbance", "establish_contact", "push"),  # the BO current when it came
+        ("bo_end", "establish_contact", "detector"),
+        ("blend_start", "find_socket", None),
+        ("blend_end", "find_socket", None),
+        ("recovery", "find_socket", "no_progress"),
+        ("blend_start", "move_to_pose", None),
+        ("success", "find_socket", "hand-made"),  # the outcome's reason
+    ]
+    assert [r["t_s"] for r in event_rows(run)][:2] == [0.0, 2.0]
+    spans = bo_timeline(run)
+    assert [s.end_cause for s in spans] == ["pose_reached", "detector", None, None, None]
 
 
 def test_dt_and_recipe_come_from_the_log(tmp_path: Path) -> None:
