@@ -403,8 +403,8 @@ def run(
             raise BlendctlError("--log names the log file, --log-dir a folder of logs: give one of them")
         if log is not None and trials > 1:
             raise BlendctlError(f"--log names one log file; --trials {trials} needs --log-dir (one log each)")
-        if log is not None and log.suffix != ".mcap":
-            raise BlendctlError(f"--log {log}: a run log's name ends in .mcap")
+        if log is not None and (log.suffix != ".mcap" or log.is_dir()):
+            raise BlendctlError(f"--log {log}: a run log is a file whose name ends in .mcap")
         path = resolve_process(process)
         recipe, text = load_with_overrides(path, sets or ())
         try:

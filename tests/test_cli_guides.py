@@ -162,9 +162,11 @@ def test_log_names_the_file_of_a_single_trial(tmp_path: Path) -> None:
     ):
         refused = NARROW.invoke(app, ["run", "touch", *SHORT, "--log", str(tmp_path / "b.mcap"), *extra])
         assert refused.exit_code == 2 and words in " ".join(refused.stderr.split()), refused.output
-    refused = NARROW.invoke(app, ["run", "touch", *SHORT, "--log", str(tmp_path / "b.txt")])
-    assert refused.exit_code == 2 and "ends in .mcap" in refused.stderr
-    assert sorted(p.name for p in tmp_path.rglob("*.mcap")) == ["first.mcap"]
+    (tmp_path / "folder.mcap").mkdir()
+    for bad in ("b.txt", "folder.mcap"):
+        refused = NARROW.invoke(app, ["run", "touch", *SHORT, "--log", str(tmp_path / bad)])
+        assert refused.exit_code == 2 and "ends in .mcap" in refused.stderr, refused.output
+    assert sorted(p.name for p in tmp_path.rglob("*.mcap") if p.is_file()) == ["first.mcap"]
 
 
 # --- the first-run notice ----------------------------------------------------------------------
@@ -187,7 +189,7 @@ def test_kernels_cached_looks_for_numbas_index_of_every_kernel_module(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     assert kernel_cache.kernels_cached()  # this checkout ran its kernels (the tests import them)
-    monkeypatch.setattr(kernel_cache, "_cache_dirs", lambda source: [tmp_path])
+    monkeypatch.setattr(kernel_cache, "_cache_dir", lambda source: tmp_path)
     assert not kernel_cache.kernels_cached()  # a fresh install: no index anywhere
     tag = f"py{kernel_cache.sys.version_info.major}{kernel_cache.sys.version_info.minor}"
     stems = [Path(rel).stem for rel in kernel_cache.KERNEL_SOURCES]
