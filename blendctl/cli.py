@@ -1113,7 +1113,11 @@ def render(
         float, typer.Option("--distance", help="Camera distance from the tool tip [m].")
     ] = _VIDEO.distance_m,
 ) -> None:
-    """Replay a run log in MuJoCo offscreen as a GIF or MP4, with the BO and blend on each frame."""
+    """Replay a run log in MuJoCo offscreen as a GIF or MP4.
+
+    Each frame shows the arm at its logged joint angles, the fixture at its true pose, the current
+    BO and the blend weights.
+    """
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     target = video or log.with_suffix(".gif")
