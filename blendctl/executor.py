@@ -389,7 +389,7 @@ class _Trial:
             recovery=sim.recovery,
         )
         disturber = Disturber(draw_disturbances(recipe, seed), world, [bo.label for bo in recipe.bos])
-        longest_s = _longest_run_s(recipe)
+        longest_s = recipe.longest_run_s()
         return cls(
             recipe=recipe,
             position=position,
@@ -507,20 +507,6 @@ class _Trial:
             completed=end.completed,
             recoveries=seq.recoveries,
         )
-
-
-def _longest_run_s(recipe: rc.Recipe) -> float:
-    """The longest a run can take before its post-roll: every BO to its timeout, each blended in,
-    and with recovery on, every declared recovery used up (each retry re-running its BOs) [s]."""
-    bos, blend_s = recipe.bos, recipe.blending.duration_s
-    longest_s = sum(bo.timeout_s for bo in bos) + blend_s * len(bos)
-    if recipe.simulation.recovery:
-        labels = [bo.label for bo in bos]
-        for i, bo in enumerate(bos):
-            if bo.recover is not None:
-                again = bos[labels.index(bo.recover.back_to) : i + 1]
-                longest_s += bo.recover.max_tries * (sum(b.timeout_s for b in again) + blend_s * len(again))
-    return longest_s
 
 
 def run_trial(

@@ -22,18 +22,26 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from blendctl.errors import RecipeError
-from blendctl.recipe.schema import Pose, Recipe
+from blendctl.recipe.schema import PRINTABLE, SAFE_NAME, Pose, Recipe
 
 _MAX_BYTES = 1 << 20
 """Largest recipe file read [bytes]; a recipe is a few kB."""
 
-_MAX_VALUES = 100_000
+MAX_VALUES = 100_000
 """Most values a recipe may expand to: YAML aliases can make a small file enormous."""
 
 _MAX_DEPTH = 32
 """Deepest nesting of a recipe's YAML; a real recipe is about 6 deep."""
 
 _MISSING = object()
+
+_PATTERN_WORDS = {
+    SAFE_NAME: "must be a safe file name (it names log files and folders): 1-64 letters, digits, '_', "
+    "'.' or '-', starting with a letter or digit; no '/', no '..', no spaces or control characters",
+    PRINTABLE: "must be printable text: no control character (ESC, NUL, ...), line break or "
+    "bidirectional override (U+202E)",
+}
+"""What a pattern of the recipe models asks for, in words."""
 
 _SHAPE_ERRORS = (
     "literal_error",
@@ -216,7 +224,7 @@ def _explain(err: Any, loc: _Loc, data: object) -> str:
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         shape, members = _shape(loc.target)
         tags = [t for m in (members if shape == "tagged" else ()) for t in _tags_of(m)]
-        noun = "BO" if loc.path and loc.path[0] == "bos" and len(loc.path) == 2 else str(loc.path[-1])
+        noun = _union_noun(loc.path)
         loc.path.append("kind")
         if kind == "union_tag_not_found":
             return f"missing 'kind'; a {noun} needs one of: {', '.join(tags)}"
@@ -258,16 +266,40 @@ def _explain(err: Any, loc: _Loc, data: object) -> str:
     if kind in bounds:
         word, key = bounds[kind]
         return f"must be {word} {_num(ctx.get(key))}{got}"
+    if kind == "string_pattern_mismatch":
+        what = _PATTERN_WORDS.get(str(ctx.get("pattern")), f"must match {ctx.get('pattern')}")
+        if last == "[key]":  # a mapping's key (a training position's name), not a value
+            loc.path.pop()
+            return f"the name {loc.path[-1]!r} {what}"
+        return f"{what}{got}"
     if kind in ("value_error", "assertion_error") and "error" in ctx:
         return str(ctx["error"])
     return str(err["msg"]) + got
+
+
+_UNION_NOUNS = {"bos": "BO", "disturbances": "disturbance", "condition": "condition"}
+"""What one item of a tagged union is called in messages, by the field that holds it."""
+
+
+def _union_noun(path: list[int | str]) -> str:
+    """``BO`` for ``bos.1``, ``disturbance`` for ``simulation.disturbances.0``: the named field, not
+    a list index."""
+    name = next((str(p) for p in reversed(path) if isinstance(p, str)), "")
+    return _UNION_NOUNS.get(name, name or "item")
+
+
+def _drop_follow_ups(errors: list[Any]) -> list[Any]:
+    """Errors without the ``too_short`` pydantic adds to a list whose items failed (``when:
+    [nonsense]`` has one entry, a wrong one: "needs at least 1 entry, got 0" would be false)."""
+    failed_inside = {tuple(e["loc"][:k]) for e in errors for k in range(len(e["loc"]))}
+    return [e for e in errors if not (e["type"] == "too_short" and tuple(e["loc"]) in failed_inside)]
 
 
 def _problems(exc: ValidationError, data: object, root: yaml.Node | None) -> list[tuple[str, str]]:
     """``(where, what)`` per problem: dotted field path with its line, and the message in words."""
     found: dict[tuple[int | str, ...], list[str]] = {}
     unions: dict[tuple[int | str, ...], tuple[tuple[Any, ...], list[str]]] = {}
-    for err in exc.errors(include_url=False):
+    for err in _drop_follow_ups(exc.errors(include_url=False)):
         raw = tuple(err["loc"])
         if err["type"] == "recipe_field":
             # list indices in a dotted field path (bos.3.recover.back_to) are ints, as pydantic's own
@@ -371,10 +403,10 @@ def as_json_types(data: object) -> object:
     """YAML data as JSON types: str keys, dates and other scalars as text.
 
     Raises:
-        OverflowError: More than ``_MAX_VALUES`` values (YAML aliases can make a small text enormous).
+        OverflowError: More than ``MAX_VALUES`` values (YAML aliases can make a small text enormous).
         RecursionError: Nested deeper than ``_MAX_DEPTH``.
     """
-    return _plain(data, [_MAX_VALUES])
+    return _plain(data, [MAX_VALUES])
 
 
 def compose_yaml(text: str, source: str) -> tuple[yaml.Node | None, object]:
@@ -416,7 +448,7 @@ def compose_yaml(text: str, source: str) -> tuple[yaml.Node | None, object]:
         raise RecipeError(source, [("<file>", "YAML nested too deeply to be a recipe")]) from None
     except OverflowError:
         raise RecipeError(
-            source, [("<file>", f"expands to more than {_MAX_VALUES} values (YAML aliases?); not a recipe")]
+            source, [("<file>", f"expands to more than {MAX_VALUES} values (YAML aliases?); not a recipe")]
         ) from None
     finally:
         if loader is not None:

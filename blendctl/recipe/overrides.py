@@ -10,8 +10,20 @@ from pathlib import Path
 import yaml
 
 from blendctl.errors import RecipeError
-from blendctl.recipe.loading import as_json_types, compose_yaml, parse_recipe
+from blendctl.recipe.loading import MAX_VALUES, as_json_types, compose_yaml, parse_recipe
 from blendctl.recipe.schema import Recipe
+
+
+MAX_OVERRIDE_BYTES = 64 * 1024
+"""Longest ``--set KEY=VALUE`` [bytes, UTF-8]: a recipe is a few kB, one override a line."""
+
+MAX_KEY_PARTS = 16
+"""Most dotted parts of an override's KEY: the deepest recipe field is about 6 deep."""
+
+
+def clip(item: str, limit: int = 100) -> str:
+    """An override as a message shows it: whole up to ``limit`` characters, else its start and ``...``."""
+    return item if len(item) <= limit else item[: limit - 3] + "..."
 
 
 def parse_override(item: str) -> tuple[list[str | int], object]:
@@ -19,26 +31,47 @@ def parse_override(item: str) -> tuple[list[str | int], object]:
 
     ``KEY`` is a dotted path into the recipe (``simulation.randomisation.fixture_offset_m``,
     ``bos.2.timeout_s``: a number picks a list item); ``VALUE`` is read as YAML (``0.004``,
-    ``[0.7, 1.4]``, ``learned``).
+    ``[0.7, 1.4]``, ``learned``), within the limits a recipe file has: at most
+    :data:`MAX_OVERRIDE_BYTES`, nested at most 32 deep, expanding (YAML aliases) to at most
+    100 000 values.
 
     Raises:
-        RecipeError: No ``=``, an empty key part, or a value that is not YAML.
+        RecipeError: No ``=``, an empty key part, a key or value past the limits, or a value that
+            is not YAML.
     """
-    where = f"--set {item}"
+    where = f"--set {clip(item)}"
+    size = len(item.encode("utf-8", "surrogatepass"))
+    if size > MAX_OVERRIDE_BYTES:
+        raise RecipeError(
+            where, [("<override>", f"{size} bytes is too long for an override (limit {MAX_OVERRIDE_BYTES})")]
+        )
     key, sep, raw = item.partition("=")
     parts = key.strip().split(".")
     if not sep or not all(p.strip() for p in parts):
         raise RecipeError(
             where, [("<override>", "expected KEY=VALUE with a dotted KEY, e.g. bos.2.timeout_s=20")]
         )
+    if len(parts) > MAX_KEY_PARTS:
+        raise RecipeError(
+            where, [("<override>", f"KEY has {len(parts)} dotted parts; a recipe field has at most {MAX_KEY_PARTS}")]
+        )
     try:
-        value = yaml.safe_load(raw) if raw.strip() else None
+        value = as_json_types(yaml.safe_load(raw)) if raw.strip() else None
     except yaml.YAMLError as exc:
         raise RecipeError(where, [("<override>", f"the value is not YAML: {exc}")]) from None
+    except RecursionError:
+        raise RecipeError(where, [("<override>", "the value is nested too deeply to be a recipe field")]) from None
+    except OverflowError:
+        raise RecipeError(
+            where, [("<override>", f"the value expands to more than {MAX_VALUES} values (YAML aliases?)")]
+        ) from None
     if value is None:
         raise RecipeError(where, [("<override>", "the value is empty")])
-    path: list[str | int] = [int(p) if p.strip().lstrip("-").isdigit() else p.strip() for p in parts]
-    return path, as_json_types(value)
+    # a list index is a short number; a longer run of digits stays a key (and fails as one)
+    path: list[str | int] = [
+        int(p) if p.strip().lstrip("-").isdigit() and len(p.strip()) < 10 else p.strip() for p in parts
+    ]
+    return path, value
 
 
 def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recipe, str]:
@@ -68,7 +101,7 @@ def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recip
             elif isinstance(node, list) and isinstance(part, int):
                 if not -len(node) <= part < len(node):
                     raise RecipeError(
-                        f"{source} with --set {item}", [(here, f"has {len(node)} items; no item {part}")]
+                        f"{source} with --set {clip(item)}", [(here, f"has {len(node)} items; no item {part}")]
                     )
                 if last:
                     node[part] = value
@@ -77,11 +110,13 @@ def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recip
             else:
                 kind = "a list (use an index)" if isinstance(node, list) else f"a {type(node).__name__}"
                 raise RecipeError(
-                    f"{source} with --set {item}", [(here, f"is {kind}; cannot set {part!r} in it")]
+                    f"{source} with --set {clip(item)}", [(here, f"is {kind}; cannot set {part!r} in it")]
                 )
-    new_text = f"# {source} with " + " ".join(f"--set {o}" for o in overrides) + "\n"
+    # one comment line: a line break in an override (a YAML block value) must not end it
+    said = f"# {source} with " + " ".join(f"--set {o}" for o in overrides)
+    new_text = "".join(c if c.isprintable() else " " for c in said) + "\n"
     new_text += yaml.safe_dump(data, sort_keys=False)
-    return parse_recipe(new_text, f"{source} with " + ", ".join(overrides)), new_text
+    return parse_recipe(new_text, f"{source} with " + ", ".join(map(clip, overrides))), new_text
 
 
 def _shipped_dir(folder: str) -> Path:

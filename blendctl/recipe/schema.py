@@ -31,6 +31,73 @@ from blendctl.vocabulary import MODEL_FOR_KIND
 Vec3 = tuple[float, float, float]
 Vec6 = tuple[float, float, float, float, float, float]
 
+# --- Bounds: what a recipe may ask of the simulated cell, each with its reason ------------------
+
+SAFE_NAME = r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$"
+"""A name that becomes a file or folder name (a recipe's ``name``, a training position's): 1-64
+letters, digits, ``_``, ``.`` or ``-``, starting with a letter or digit. So no ``/``, no ``..``, no
+absolute path and no control character: a log of ``--log-dir L`` stays under ``L``."""
+
+DT_RANGE_S = (0.0005, 0.002)
+"""Allowed control and physics step [s]. The controller (Table I's gains, the 200/s momentum
+observer), MuJoCo's soft contacts and the detectors' 500-sample window were built and tuned at
+1 kHz (the paper's loop); within a factor of 2 of it they hold. A smaller step only multiplies
+the steps and the log (1e-9 s never ends), a larger one leaves the contact model unresolved."""
+
+MAX_BO_TIMEOUT_S = 120.0
+"""Longest BO timeout [s]: 3x the longest shipped one (a 40 s spiral search). Also bounds any
+other time inside a BO (a move's duration, a settle time, a disturbance's start)."""
+
+MAX_POST_ROLL_S = 5.0
+"""Longest post-roll hold [s]: 10x the shipped 0.5 s; success is judged at its end."""
+
+MAX_RUN_S = 600.0
+"""Longest run a recipe may ask for, every BO to its timeout and every recovery used, plus the
+post-roll [s]: the run's hard wall on simulated time (the executor stops there with
+``bo_timeout``) and, with it, on the size of its log."""
+
+MAX_BOS = 32
+"""Most BOs in a sequence (the processes of Table I have 2-6)."""
+
+MAX_RECOVERY_TRIES = 10
+"""Most recoveries from one BO; each re-runs BOs to their timeouts, so MAX_RUN_S bounds them too."""
+
+PANDA_REACH_M = 0.855
+"""The Franka Panda's maximum reach [m] (datasheet), about the shoulder (joint 2)."""
+
+PANDA_SHOULDER_Z_M = 0.333
+"""Height of the Panda's shoulder (joint 2) above its base [m] (d_1 of its kinematics)."""
+
+PANDA_MIN_RADIUS_M = 0.15
+"""Closest a position may be to the base's vertical axis [m]: nearer, the tool pointing down
+would sit over the arm's own base; no shipped position is nearer than 0.37 m."""
+
+MAX_PUSH_N = 60.0
+"""Largest push on the tool [N]: twice the scenarios' largest (30 N). The Panda's torque
+limits hold the tool against it; far above, the push, not the controller, decides the run (a
+1e6 N push empties the tank)."""
+
+MAX_PUSH_S = 2.0
+"""Longest push [s]: a push is a pulse (the scenarios' are 0.1-0.3 s), not a new load."""
+
+MAX_SHIFT_M = 0.02
+"""Largest fixture shift [m]: 10x the scenarios' largest (2 mm) and 3x the widest spiral search
+(7 mm); a bump moves a clamped fixture millimetres, not metres."""
+
+MAX_SHIFT_S = 1.0
+"""Longest time a fixture shift may take [s] (a bumped part slides within a fraction of a second)."""
+
+MAX_FIXTURE_ERROR_M = 0.02
+"""Largest randomised fixture offset or height error [m] (shipped: at most 3 mm; the
+sweeps go to 10 mm)."""
+
+PRINTABLE = r"^[^\x00-\x1f\x7f-\x9f\u2028\u2029\u200e\u200f\u202a-\u202e\u2066-\u2069]*$"
+"""Text a recipe may hold where it is shown to a user (descriptions, BO labels): no control
+character (ESC, NUL, ...), no line separator and no bidirectional override (U+202E)."""
+
+Label = Annotated[str, Field(min_length=1, max_length=64, pattern=PRINTABLE)]
+"""A BO label, as shown in logs and tables: printable, 1-64 characters."""
+
 
 class _Strict(BaseModel):
     # NaN and inf are never a meaningful gain, threshold or duration.
@@ -159,7 +226,9 @@ class Settled(_Strict):
     """Recipe condition: the BO has run ``duration_s`` and the tool tip speed is below a bound."""
 
     kind: Literal["settled"] = Field(description="Condition kind; picks this model.")
-    duration_s: float = Field(gt=0, description="Minimum time in the BO [s].")
+    duration_s: float = Field(
+        gt=0, le=MAX_BO_TIMEOUT_S, description="Minimum time in the BO [s], at most MAX_BO_TIMEOUT_S."
+    )
     max_speed_m_s: float = Field(0.005, gt=0, description="Tool-tip speed bound [m/s].")
 
 
@@ -189,26 +258,39 @@ class NoProgress(_Strict):
     """
 
     min_depth_m: float = Field(gt=0, description="Depth the tip must gain within window_s [m].")
-    window_s: float = Field(gt=0, description="Time over which the depth is measured [s].")
+    window_s: float = Field(
+        gt=0, le=MAX_BO_TIMEOUT_S, description="Time over which the depth is measured [s], at most "
+        "MAX_BO_TIMEOUT_S."
+    )
 
 
 class Recovery(_Strict):
     """What to do when the BO fails: go back to an earlier BO and try again, a bounded number of times."""
 
-    back_to: str = Field(description="Label of an earlier BO of the sequence to return to.")
+    back_to: Label = Field(description="Label of an earlier BO of the sequence to return to.")
     # "when", not "on": YAML 1.1 (PyYAML) reads a bare key ``on`` as the boolean true.
     when: tuple[Literal["timeout", "no_progress"], ...] = Field(
         min_length=1, description="Failures that trigger the recovery: timeout, no_progress."
     )
-    max_tries: int = Field(ge=1, description="Recoveries from this BO at most; then the run fails [-].")
+    max_tries: int = Field(
+        ge=1,
+        le=MAX_RECOVERY_TRIES,
+        description="Recoveries from this BO at most; then the run fails [-]. At most 10 "
+        "(MAX_RECOVERY_TRIES): each re-runs BOs to their timeouts.",
+    )
 
 
 class _BOBase(_Strict):
-    name: str | None = Field(None, description="Label shown in logs; defaults to the kind.")
+    name: Label | None = Field(
+        None, description="Label shown in logs; defaults to the kind. Unique in the sequence, printable."
+    )
     gains: Gains = Field(description="UFIC gains (Table I).")
     termination: Termination = Field(default_factory=Termination, description="When the BO is done.")
     timeout_s: float = Field(
-        gt=0, description="The BO fails if it has not ended after this [s] (the run fails, or recovers)."
+        gt=0,
+        le=MAX_BO_TIMEOUT_S,
+        description="The BO fails if it has not ended after this [s] (the run fails, or recovers). At "
+        "most 120 s (MAX_BO_TIMEOUT_S, 3x the longest shipped search): a run must end.",
     )
     no_progress: NoProgress | None = Field(
         None,
@@ -277,7 +359,11 @@ class MoveToPose(_BOBase):
 
     kind: Literal["move_to_pose"] = Field(description="BO kind of Table I; picks this model.")
     offset_m: Vec3 = Field(description="Target relative to the execution position, base frame [m].")
-    duration_s: float = Field(gt=0, description="Duration of the minimum-jerk trajectory [s].")
+    duration_s: float = Field(
+        gt=0,
+        le=MAX_BO_TIMEOUT_S,
+        description="Duration of the minimum-jerk trajectory [s], at most MAX_BO_TIMEOUT_S.",
+    )
 
 
 class EstablishContact(_BOBase):
@@ -371,7 +457,8 @@ class Pose(_Strict):
     and normalise (qw, qx, qy, qz) with qw = sqrt(max(0, 1 - |v|^2)).
     """
 
-    xyz_m: Vec3 = Field(description="Position of the fixture feature in the base frame [m].")
+    xyz_m: Vec3 = Field(
+description="Position of the fixture feature in the base frame [m].")
     quat_xyz: Vec3 = Field(description="Vector part of the tool orientation quaternion [-].")
 
     @model_validator(mode="before")
@@ -459,10 +546,16 @@ class Randomisation(_Strict):
     """Per-trial uncertainty drawn from the run's seed."""
 
     fixture_offset_m: float = Field(
-        0.0, ge=0, description="Radius of the uniform disc the fixture's true xy offset is drawn from [m]."
+        0.0,
+        ge=0,
+        le=MAX_FIXTURE_ERROR_M,
+        description="At most 20 mm (MAX_FIXTURE_ERROR_M). Radius of the uniform disc the fixture's true xy offset is drawn from [m]."
     )
     fixture_height_m: float = Field(
-        0.0, ge=0, description="Half-width of the uniform range of the fixture's true height offset [m]."
+        0.0,
+        ge=0,
+        le=MAX_FIXTURE_ERROR_M,
+        description="At most 20 mm (MAX_FIXTURE_ERROR_M). Half-width of the uniform range of the fixture's true height offset [m]."
     )
     fixture_yaw_rad: float = Field(
         0.0,
@@ -521,17 +614,31 @@ class Randomisation(_Strict):
 
 Range = tuple[float, float]
 
-Labels = Annotated[tuple[str, ...], Field(min_length=1)]
+Labels = Annotated[tuple[Label, ...], Field(min_length=1, max_length=MAX_BOS)]
 """BO labels or kinds, at least one; a recipe may write one label without the list (``during: plug``)."""
 
 
-def _check_range(v: Range, what: str, allow_negative: bool = False) -> Range:
+def _check_range(
+    v: Range, what: str, allow_negative: bool = False, within: tuple[float, float] | None = None, why: str = ""
+) -> Range:
+    """``v`` if it is a range ``low <= high`` (non-negative unless allowed) inside ``within``."""
     lo, hi = v
     if lo > hi:
         raise ValueError(f"{what}: the range [{lo}, {hi}] must have low <= high")
     if not allow_negative and lo < 0:
         raise ValueError(f"{what} must be non-negative, got {lo}")
+    if within is not None and not within[0] <= lo <= hi <= within[1]:
+        raise ValueError(
+            f"{what}: the range [{lo:g}, {hi:g}] must lie within [{within[0]:g}, {within[1]:g}]"
+            + (f" ({why})" if why else "")
+        )
     return v
+
+
+_TIMES = (0.0, MAX_BO_TIMEOUT_S)
+_TURN = (-2 * math.pi, 2 * math.pi)
+_WHY_TIME = "a BO lasts at most MAX_BO_TIMEOUT_S"
+_WHY_TURN = "an angle about base z; one turn either way covers every direction"
 
 
 class FixtureShift(_Strict):
@@ -546,12 +653,21 @@ class FixtureShift(_Strict):
         description="The BO during which the fixture moves: the first BO whose label or kind is listed "
         "(a list serves several recipes, e.g. [find_socket, find_hole, find_screw]).",
     )
-    after_s: Range = Field(description="When it starts, after the BO first becomes active, drawn [s].")
-    distance_m: Range = Field(description="Horizontal distance moved, drawn [m].")
-    direction_rad: Range = Field(
-        (-math.pi, math.pi), description="Direction of the move about base z (0: base x), drawn [rad]."
+    after_s: Range = Field(
+        description="When it starts, after the BO first becomes active, drawn [s]; within "
+        "[0, MAX_BO_TIMEOUT_S]."
     )
-    duration_s: float = Field(0.05, gt=0, description="Time the move takes [s].")
+    distance_m: Range = Field(
+        description="Horizontal distance moved, drawn [m]; within [0, 0.02] (MAX_SHIFT_M: a bump moves "
+        "a clamped fixture millimetres)."
+    )
+    direction_rad: Range = Field(
+        (-math.pi, math.pi),
+        description="Direction of the move about base z (0: base x), drawn [rad]; within [-2 pi, 2 pi].",
+    )
+    duration_s: float = Field(
+        0.05, gt=0, le=MAX_SHIFT_S, description="Time the move takes [s], at most 1 s (MAX_SHIFT_S)."
+    )
 
     @field_validator("during", mode="before", json_schema_input_type=str | Labels)
     @classmethod
@@ -559,15 +675,20 @@ class FixtureShift(_Strict):
         # one label, or several; a tuple either way (strict mode takes no list for a tuple)
         return (v,) if isinstance(v, str) else tuple(v) if isinstance(v, list) else v
 
-    @field_validator("after_s", "distance_m")
+    @field_validator("after_s")
     @classmethod
-    def _ranges(cls, v: Range, info: ValidationInfo) -> Range:
-        return _check_range(v, str(info.field_name))
+    def _after(cls, v: Range) -> Range:
+        return _check_range(v, "after_s", within=_TIMES, why=_WHY_TIME)
+
+    @field_validator("distance_m")
+    @classmethod
+    def _distance(cls, v: Range) -> Range:
+        return _check_range(v, "distance_m", within=(0.0, MAX_SHIFT_M), why="MAX_SHIFT_M")
 
     @field_validator("direction_rad")
     @classmethod
     def _direction(cls, v: Range) -> Range:
-        return _check_range(v, "direction_rad", allow_negative=True)
+        return _check_range(v, "direction_rad", allow_negative=True, within=_TURN, why=_WHY_TURN)
 
 
 class Push(_Strict):
@@ -577,14 +698,25 @@ class Push(_Strict):
     during: Labels = Field(
         description="The BO during which the tool is pushed: the first BO whose label or kind is listed.",
     )
-    after_s: Range = Field(description="When the pulse starts, after the BO first becomes active, drawn [s].")
-    force_n: Range = Field(description="Magnitude of the force, drawn [N].")
-    duration_s: Range = Field(description="Length of the pulse, drawn [s].")
+    after_s: Range = Field(
+        description="When the pulse starts, after the BO first becomes active, drawn [s]; within "
+        "[0, MAX_BO_TIMEOUT_S]."
+    )
+    force_n: Range = Field(
+        description="Magnitude of the force, drawn [N]; within [0, 60] (MAX_PUSH_N, twice the scenarios' "
+        "largest: the Panda's torques hold the tool against it)."
+    )
+    duration_s: Range = Field(
+        description="Length of the pulse, drawn [s]; within [0, 2] (MAX_PUSH_S: a pulse, not a new load)."
+    )
     direction_rad: Range = Field(
-        (-math.pi, math.pi), description="Horizontal direction of the force about base z, drawn [rad]."
+        (-math.pi, math.pi),
+        description="Horizontal direction of the force about base z, drawn [rad]; within [-2 pi, 2 pi].",
     )
     elevation_rad: Range = Field(
-        (0.0, 0.0), description="Angle of the force above the horizontal plane, drawn [rad]."
+        (0.0, 0.0),
+        description="Angle of the force above the horizontal plane, drawn [rad]; within [-pi/2, pi/2] "
+        "(straight down to straight up).",
     )
 
     @field_validator("during", mode="before", json_schema_input_type=str | Labels)
@@ -596,12 +728,23 @@ class Push(_Strict):
     @field_validator("after_s", "force_n", "duration_s")
     @classmethod
     def _ranges(cls, v: Range, info: ValidationInfo) -> Range:
-        return _check_range(v, str(info.field_name))
+        within, why = {
+            "after_s": (_TIMES, _WHY_TIME),
+            "force_n": ((0.0, MAX_PUSH_N), "MAX_PUSH_N"),
+            "duration_s": ((0.0, MAX_PUSH_S), "MAX_PUSH_S: a push is a pulse"),
+        }[str(info.field_name)]
+        return _check_range(v, str(info.field_name), within=within, why=why)
 
-    @field_validator("direction_rad", "elevation_rad")
+    @field_validator("direction_rad")
     @classmethod
-    def _angles(cls, v: Range, info: ValidationInfo) -> Range:
-        return _check_range(v, str(info.field_name), allow_negative=True)
+    def _direction(cls, v: Range) -> Range:
+        return _check_range(v, "direction_rad", allow_negative=True, within=_TURN, why=_WHY_TURN)
+
+    @field_validator("elevation_rad")
+    @classmethod
+    def _elevation(cls, v: Range) -> Range:
+        up = (-math.pi / 2, math.pi / 2)
+        return _check_range(v, "elevation_rad", allow_negative=True, within=up, why="down to up")
 
 
 Disturbance = Annotated[FixtureShift | Push, Field(discriminator="kind")]
@@ -615,7 +758,13 @@ def disturbance_bo(during: tuple[str, ...], bos: list[BO]) -> int | None:
 class Simulation(_Strict):
     """Simulation and detector settings."""
 
-    dt_s: float = Field(0.001, gt=0, le=0.005, description="Control and physics step [s] (1 kHz).")
+    dt_s: float = Field(
+        0.001,
+        ge=DT_RANGE_S[0],
+        le=DT_RANGE_S[1],
+        description="Control and physics step [s] (1 kHz), within 0.5-2 ms (DT_RANGE_S): the controller, "
+        "the momentum observer, the contact model and the detectors' window were built for 1 kHz.",
+    )
     noise: Noise = Field(default_factory=Noise, description="Sensor noise.")
     randomisation: Randomisation = Field(default_factory=Randomisation, description="Per-trial uncertainty.")
     detector_every_n_steps: int = Field(
@@ -637,8 +786,10 @@ class Simulation(_Strict):
     post_roll_s: float = Field(
         0.5,
         ge=0,
+        le=MAX_POST_ROLL_S,
         description="After the last BO ends the robot holds the pose it has this long [s] (no force "
-        "target, no motion); success is judged from the physical state at the end of this hold.",
+        "target, no motion); success is judged from the physical state at the end of this hold. At "
+        "most 5 s (MAX_POST_ROLL_S).",
     )
     hold_stiffness: Vec6 = Field(
         (700.0, 700.0, 700.0, 50.0, 50.0, 50.0),
@@ -673,17 +824,56 @@ class Simulation(_Strict):
         return v
 
 
-class Positions(_Strict):
-    """Where the fixture stands: the paper's execution positions and training positions."""
+def _out_of_reach(xyz_m: Vec3) -> str | None:
+    """Why the Panda cannot work at ``xyz_m`` (base frame [m]) whatever its tool, or None.
 
-    A: Pose = Field(description="Execution position x_A of the paper.")
-    B: Pose = Field(description="Execution position x_B of the paper.")
-    training: dict[str, Pose] = Field(
-        default_factory=dict, description="Training positions, named; each must differ from A and B."
+    A cheap geometric bound, no kinematics (this module stays light): above the table, within
+    the arm's reach of its shoulder, not over its base. The reach with the recipe's own tool is
+    checked with the kinematics before the first step (:func:`blendctl.sim.reach.check_reach`).
+    """
+    x, y, z = xyz_m
+    if z < 0:
+        return f"z = {z:g} m is below the table (its top is z = 0 of the base frame): a fixture stands on it"
+    reach = math.dist((0.0, 0.0, PANDA_SHOULDER_Z_M), xyz_m)
+    if reach > PANDA_REACH_M:
+        return (
+            f"{reach:.3f} m from the Panda's shoulder (0, 0, {PANDA_SHOULDER_Z_M} m), beyond its "
+            f"{PANDA_REACH_M} m reach (PANDA_REACH_M)"
+        )
+    if math.hypot(x, y) < PANDA_MIN_RADIUS_M:
+        return (
+            f"{math.hypot(x, y):.3f} m from the base's axis, nearer than {PANDA_MIN_RADIUS_M} m "
+            "(PANDA_MIN_RADIUS_M): the tool would stand over the arm's own base"
+        )
+    return None
+
+
+class Positions(_Strict):
+    """Where the fixture stands: the paper's execution positions and training positions.
+
+    Each must lie in the Panda's workspace: above the table (z >= 0), within its 0.855 m reach
+    of the shoulder and at least 0.15 m from the base's axis (PANDA_REACH_M, PANDA_MIN_RADIUS_M).
+    """
+
+    A: Pose = Field(description="Execution position x_A of the paper; in the Panda's workspace.")
+    B: Pose = Field(description="Execution position x_B of the paper; in the Panda's workspace.")
+    training: dict[Annotated[str, Field(pattern=SAFE_NAME)], Pose] = Field(
+        default_factory=dict,
+        description="Training positions, named (a name becomes part of a log's file name: SAFE_NAME); "
+        "each must differ from A and B.",
     )
     min_separation_m: float = Field(
         0.02, gt=0, description="Training positions must be at least this far from A and B [m]."
     )
+
+    @model_validator(mode="after")
+    def _in_workspace(self) -> Positions:
+        for name, pose in (("A", self.A), ("B", self.B), *self.training.items()):
+            why = _out_of_reach(pose.xyz_m)
+            if why is not None:
+                field = name if name in ("A", "B") else f"training.{name}"
+                raise _field_error(field, f"position {name} {list(pose.xyz_m)}: {why}")
+        return self
 
     @model_validator(mode="after")
     def _training_differs(self) -> Positions:
@@ -730,8 +920,14 @@ TOOLS_FOR_FIXTURE: dict[str, tuple[str, ...]] = {
 class Recipe(_Strict):
     """A process: tool, fixture, positions and the BO sequence, with blending, tank and simulation."""
 
-    name: str = Field(description="Process name, e.g. 'usb'.")
-    description: str = Field("", description="One line for `blendctl recipes`.")
+    name: str = Field(
+        pattern=SAFE_NAME,
+        description="Process name, e.g. 'usb'; it names the log folder, so a safe file name (SAFE_NAME: "
+        "1-64 letters, digits, '_', '.', '-', starting with a letter or digit).",
+    )
+    description: str = Field(
+        "", max_length=1000, pattern=PRINTABLE, description="One line for `blendctl recipes` (printable)."
+    )
     tool: Literal["peg_6mm", "peg_3mm", "usb_plug", "screwdriver", "screwdriver_hex6"] = Field(
         description="Tool on the flange."
     )
@@ -739,13 +935,53 @@ class Recipe(_Strict):
         description="Fixture the process works on."
     )
     positions: Positions = Field(description="Execution and training positions.")
-    bos: list[BO] = Field(min_length=1, description="The BO sequence, executed in order.")
+    bos: list[BO] = Field(
+        min_length=1, max_length=MAX_BOS, description="The BO sequence, executed in order (1-32 BOs)."
+    )
     blending: Blending = Field(default_factory=Blending, description="Sigmoid blending (14)-(19).")
     tank: Tank = Field(default_factory=Tank, description="Energy tank (25)-(27).")
     simulation: Simulation = Field(default_factory=Simulation, description="Simulation settings.")
 
     # Whether each BO's termination fits its kind is checked per BO (_BOBase._termination_fits_kind),
     # so that errors name the field: bos.N.termination.learned.model.
+
+    def longest_run_s(self) -> float:
+        """The longest a run can take before its post-roll: every BO to its timeout, each blended in,
+        and with recovery on, every declared recovery used up (each retry re-running its BOs) [s]."""
+        bos, blend_s = self.bos, self.blending.duration_s
+        longest_s = sum(bo.timeout_s for bo in bos) + blend_s * len(bos)
+        if self.simulation.recovery:
+            labels = [bo.label for bo in bos]
+            for i, bo in enumerate(bos):
+                if bo.recover is not None and bo.recover.back_to in labels[:i]:
+                    again = bos[labels.index(bo.recover.back_to) : i + 1]
+                    longest_s += bo.recover.max_tries * (sum(b.timeout_s for b in again) + blend_s * len(again))
+        return longest_s
+
+    @model_validator(mode="after")
+    def _labels_unique(self) -> Recipe:
+        # A label names one BO: recoveries, disturbances and the logs' BO columns find it by label.
+        seen: dict[str, int] = {}
+        for i, bo in enumerate(self.bos):
+            if bo.label in seen:
+                raise _field_error(
+                    f"bos.{i}.{bo.kind}.name",
+                    f"label {bo.label!r} is also BO {seen[bo.label]}'s; give each BO its own name",
+                )
+            seen[bo.label] = i
+        return self
+
+    @model_validator(mode="after")
+    def _run_ends(self) -> Recipe:
+        # The run's hard wall on simulated time (and so on its log): stated, and checked here.
+        total_s = self.longest_run_s() + self.simulation.post_roll_s
+        if total_s > MAX_RUN_S:
+            raise _field_error(
+                "bos",
+                f"a run may last {total_s:.0f} s (every BO to its timeout_s, every recovery used, the "
+                f"post-roll), more than the {MAX_RUN_S:.0f} s (MAX_RUN_S) a run may take; shorten the timeouts",
+            )
+        return self
 
     @model_validator(mode="after")
     def _names_known_bos(self) -> Recipe:
