@@ -21,11 +21,11 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
+from rich.markup import escape as _markup_escape
 from rich.table import Table
 
 from blendctl import code_version
-from blendctl.errors import BlendctlError, RecipeError
+from blendctl.errors import BlendctlError, RecipeError, printable
 from blendctl.vocabulary import (
     CAMPAIGN_METHODS,
     DEFAULT_CAMPAIGN_METHODS,
@@ -53,8 +53,11 @@ JSON_SCHEMA_VERSION = 1
 """Version of the JSON objects the CLI prints (``run --json``, ``inspect --json``); each carries it
 as ``schema_version``, beside ``code_version``. Raised when a key goes or changes its meaning."""
 
-CLI_WORDS = {"allow_truncated=True": "--allow-truncated"}
-"""Python arguments that library messages name, and the CLI flag a user passes instead."""
+
+def escape(text: str) -> str:
+    """User text (a name, a path, a log's metadata) for rich: control characters written as their
+    escapes (:func:`~blendctl.errors.printable`), then rich's markup escaped."""
+    return _markup_escape(printable(text))
 
 
 def _json_line(obj: dict[str, object]) -> None:
@@ -105,12 +108,12 @@ def _fail(exc: BlendctlError) -> typer.Exit:
 def _message(exc: BlendctlError) -> str:
     """What the user reads: a recipe's problems as ``file:line: field: message`` lines."""
     if not isinstance(exc, RecipeError):
-        return str(exc)
+        return printable(str(exc))
     lines = [f"{exc.path}: invalid recipe"]
     for where, what in exc.problems:
         line, field = _line_and_field(where)
         lines.append(f"{exc.path}:{line}: {field}{what}" if line else f"{exc.path}: {field}{what}")
-    return "\n".join(lines)
+    return printable("\n".join(lines))
 
 
 def _line_and_field(where: str) -> tuple[str, str]:
@@ -289,7 +292,10 @@ def run(
     )
     with _handled():
         method = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy).value
+    from blendctl.files import inside
+
     with _handled():
+        inside(log_dir, log_dir / recipe.name, "--log-dir")  # the name is a safe file name: proven here
         try:
             (log_dir / recipe.name).mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -310,7 +316,9 @@ def run(
         for i in range(trials):
             trial_seed = seed + i
             task = progress.add_task(f"{recipe.name} {pos} {method} seed {trial_seed}", total=horizon, bo="")
-            log_path = log_dir / recipe.name / f"{stamp}-{pos}-{method}-s{trial_seed}.mcap"
+            log_path = inside(
+                log_dir, log_dir / recipe.name / f"{stamp}-{pos}-{method}-s{trial_seed}.mcap", "--log-dir"
+            )
 
             def report(t_s: float, bo: str, task: TaskID = task) -> None:
                 progress.update(task, completed=t_s, bo=bo)
@@ -446,17 +454,10 @@ def inspect(
     ] = False,
 ) -> None:
     """Summarise a run log: metadata, events, outcome."""
-    from blendctl.errors import LogError
     from blendctl.runlog import read_run, summarize
 
     with _handled():
-        try:
-            run = read_run(log, allow_truncated=allow_truncated)
-        except LogError as exc:  # the library's message names its Python argument: say the flag
-            msg = str(exc)
-            for python, flag in CLI_WORDS.items():
-                msg = msg.replace(python, flag)
-            raise LogError(msg) from None
+        run = read_run(log, allow_truncated=allow_truncated)
     summary = summarize(run)
     if as_json:
         _json_line(summary | {"metadata": run.metadata})
@@ -475,7 +476,7 @@ def inspect(
     events.add_column("t \\[s]", justify="right")
     events.add_column("kind")
     for ev in summary.get("events", []):
-        events.add_row(f"{ev['t_s']:.3f}", ev["kind"])
+        events.add_row(f"{ev['t_s']:.3f}", escape(ev["kind"]))
     out.print(events)
 
 
@@ -801,7 +802,9 @@ def campaign(
         progress.update(bar, total=state.total, completed=state.done, ok=state.successes, rtf=rtf, last=line)
         if not err.is_terminal:  # a log file or CI: one plain line per run instead of the live bar
             err.print(
-                f"[{state.done}/{state.total}] {state.successes} ok, {wall:.0f} s, RTF {rtf}: {line}",
+                printable(
+                    f"[{state.done}/{state.total}] {state.successes} ok, {wall:.0f} s, RTF {rtf}: {line}"
+                ),
                 highlight=False,
                 markup=False,
                 soft_wrap=True,

@@ -34,3 +34,15 @@ class LogError(BlendctlError):
 
 class ModelError(BlendctlError):
     """A robot, scene or learned model cannot be built or loaded."""
+
+
+def printable(text: str) -> str:
+    """``text`` safe to print on a terminal: each control character, line separator or
+    bidirectional override (ESC, U+202E, ...) written as its escape (``\\x1b``, ``\\u202e``).
+
+    Line breaks and tabs stay: a message may have several lines. User text (a recipe's values,
+    a file name, a log's metadata) reaches the terminal only through this.
+    """
+    if text.isprintable() or all(c.isprintable() or c in "\n\t" for c in text):
+        return text
+    return "".join(c if c.isprintable() or c in "\n\t" else ascii(c)[1:-1] for c in text)

@@ -636,7 +636,7 @@ def _read_stream(p: Path, fh: IO[bytes], allow_truncated: bool) -> RunLog:
         where = "after the footer" if footer_seen else "no valid end"
         raise LogError(
             f"{p}: truncated or corrupt MCAP ({where}; {damage}); {t_s.shape[0]} steps and "
-            f"{len(events)} events are readable, read with allow_truncated=True to recover them"
+            f"{len(events)} events are readable (blendctl inspect --allow-truncated shows them)"
         )
     return RunLog(
         metadata=metadata if metadata is not None else {},
@@ -647,6 +647,40 @@ def _read_stream(p: Path, fh: IO[bytes], allow_truncated: bool) -> RunLog:
         path=p,
         truncated=truncated,
     )
+
+
+def read_outcome(path: str | Path) -> dict[str, Any]:
+    """The outcome event of a closed run log, read from its index: the file's summary and the last
+    ``/events`` message only, not its steps (milliseconds for a log of any length).
+
+    Raises:
+        LogError: The file is missing, not MCAP, was never closed (no summary: truncated, a killed
+            run), is damaged where the events are, or its last event is no outcome.
+    """
+    from mcap.reader import SeekingReader
+
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            if fh.read(len(_MCAP_MAGIC)) != _MCAP_MAGIC:
+                raise LogError(f"{p}: not an MCAP file (bad magic bytes)")
+            fh.seek(0)
+            reader = SeekingReader(fh, validate_crcs=True)
+            if reader.get_summary() is None:
+                raise LogError(f"{p}: no summary (the log was never closed: truncated or killed)")
+            last = next(iter(reader.iter_messages(topics=[EVENTS_TOPIC], reverse=True)), None)
+    except LogError:
+        raise
+    except FileNotFoundError:
+        raise LogError(f"{p}: run log not found") from None
+    except Exception as exc:  # mcap, struct, zstd, OSError: all mean the file is damaged or unreadable
+        raise LogError(f"{p}: truncated or corrupt MCAP ({type(exc).__name__}: {exc})") from None
+    if last is None:
+        raise LogError(f"{p}: no events, so no outcome")
+    event = _decode_event(p, last[2])
+    if event["kind"] not in OUTCOMES:
+        raise LogError(f"{p}: the last event is {event['kind']!r}, not an outcome ({', '.join(OUTCOMES)})")
+    return event
 
 
 def _is_step_schema(schema: Schema) -> bool:
@@ -697,6 +731,9 @@ def _decode_event(p: Path, msg: Message) -> dict[str, Any]:
         raise LogError(f"{p}: malformed event at log time {msg.log_time} ns: {e}") from None
     if not isinstance(ev, dict) or "kind" not in ev or "t_s" not in ev:
         raise LogError(f"{p}: event at log time {msg.log_time} ns lacks 't_s' or 'kind'")
+    t_s, kind = ev["t_s"], ev["kind"]
+    if not isinstance(kind, str) or isinstance(t_s, bool) or not isinstance(t_s, (int, float)):
+        raise LogError(f"{p}: event at log time {msg.log_time} ns: 't_s' must be a number, 'kind' text")
     return ev
 
 

@@ -19,6 +19,7 @@ campaign folder never mixes versions. One campaign writes a folder at a time (``
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 import uuid
@@ -28,13 +29,16 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
 from blendctl import code_version
 from blendctl import recipe as rc
-from blendctl.errors import BlendctlError
+from blendctl.errors import BlendctlError, LogError
 from blendctl.experiments.backends import BACKENDS, open_backend
 from blendctl.experiments.locks import folder_lock
 from blendctl.experiments.tasks import RunOutput, RunTask
-from blendctl.files import write_atomic
+from blendctl.files import inside, read_json, write_atomic
+from blendctl.runlog import read_outcome
 from blendctl.vocabulary import (
     CAMPAIGN_METHODS,
     DEFAULT_CAMPAIGN_METHODS,
@@ -77,6 +81,66 @@ class CampaignSpec:
         return list(range(self.seed_start, self.seed_start + self.trials))
 
 
+class _SpecEntry(BaseModel):
+    """A :class:`CampaignSpec` as ``campaign.json`` stores it (``dataclasses.asdict``)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    variants: list[str] = Field(description="Process names or recipe files.")
+    positions: list[str] = Field(description="Execution positions.")
+    methods: list[str] = Field(description="Switching methods.")
+    trials: int = Field(ge=1, description="Trials per variant, position and method [-].")
+    seed_start: int = Field(ge=0, description="Seed of the first trial [-].")
+    overrides: list[str] = Field(default_factory=list, description="The --set overrides.")
+    models_dir: str | None = Field(None, description="The --models folder (None: the shipped one).")
+
+
+class _Invocation(BaseModel):
+    """One ``blendctl campaign`` that wrote into the folder."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    at: str = Field(description="When it started (ISO 8601, UTC).")
+    code_version: str = Field(description="The code version it ran.")
+    spec: _SpecEntry = Field(description="What it asked for.")
+
+
+class CampaignFile(BaseModel):
+    """``OUT/campaign.json``: what a campaign folder holds, checked before a campaign writes into it."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+    id: str = Field(min_length=1, description="The campaign's id, in every one of its logs' metadata.")
+    created: str = Field(description="When the first invocation started (ISO 8601, UTC).")
+    spec: _SpecEntry = Field(description="The latest invocation's spec.")
+    code_version: str = Field(description="The latest invocation's code version.")
+    invocations: list[_Invocation] = Field(description="Every invocation, oldest first.")
+
+
+def read_campaign_file(path: Path) -> CampaignFile:
+    """``campaign.json`` at ``path``, validated.
+
+    Raises:
+        BlendctlError: It cannot be read, is not JSON, or a key is missing or of the wrong type
+            (each named).
+    """
+    try:
+        data = read_json(path)
+    except (OSError, ValueError) as exc:
+        raise BlendctlError(
+            f"{path}: not a readable campaign file ({exc}); remove it or use another --out"
+        ) from None
+    try:
+        return CampaignFile.model_validate(data)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(map(str, e['loc'])) or '<file>'}: {e['msg'].lower()}" for e in exc.errors()[:5]
+        )
+        raise BlendctlError(
+            f"{path}: not a blendctl campaign file ({problems}); remove it or use another --out"
+        ) from None
+
+
 @dataclass
 class CampaignState:
     """Where a campaign stands; updated as results arrive."""
@@ -89,6 +153,9 @@ class CampaignState:
     successes: int = 0
     errors: list[tuple[str, str]] = field(default_factory=list)
     """(run, message) of runs that raised instead of ending; redone by the next invocation."""
+    broken: list[tuple[str, str]] = field(default_factory=list)
+    """(run, why) of runs with a result whose log is broken (truncated, corrupt, another outcome):
+    not kept, run again by this invocation."""
     sim_s: float = 0.0
     """Simulated seconds of the runs finished by this invocation."""
     loop_wall_s: float = 0.0
@@ -134,6 +201,7 @@ def plan(spec: CampaignSpec) -> list[RunTask]:
     models = Path(spec.models_dir) if spec.models_dir else rc.models_dir()
     meta = {"overrides": json.dumps(list(spec.overrides))}
     tasks: list[RunTask] = []
+    needed: set[tuple[str, str]] = set()
     for variant in spec.variants:
         path = rc.resolve_process(variant)
         try:
@@ -149,12 +217,18 @@ def plan(spec: CampaignSpec) -> list[RunTask]:
                 raise BlendctlError(f"{recipe.name}: {exc.args[0]}") from None
         for method in spec.methods:  # refuses learned without its models, before anything runs
             resolve_method(recipe, Method(method), models, remedy)
+        if learned in spec.methods:  # and with a corrupt one, as `run` does (exit 2, not every run failing)
+            needed |= {(bo.termination.learned.model, bo.kind) for bo in recipe.bos if bo.termination.learned}
         for pos in spec.positions:
             for method in spec.methods:
                 for seed in spec.seeds:
                     tasks.append(
                         RunTask(recipe.name, pos, method, seed, effective, str(path), spec.models_dir, meta)
                     )
+    if needed:
+        from blendctl.memory.model import check_models  # torch: only when learned runs are asked for
+
+        check_models(sorted(needed), models)
     names = [(t.variant, t.stem) for t in tasks]
     if len(set(names)) != len(names):
         raise BlendctlError("two --variants are the same process (recipe name); give each once")
@@ -174,12 +248,45 @@ def result_path(out: Path, task: RunTask) -> Path:
 def read_result(path: Path) -> dict[str, Any] | None:
     """A run's result file, or ``None`` if it is missing or not a complete result."""
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = read_json(path)
     except (OSError, ValueError):
         return None
-    if not isinstance(data, dict) or "success" not in data or "code_version" not in data:
+    if not isinstance(data, dict) or not isinstance(data.get("success"), bool):
+        return None
+    if not isinstance(data.get("code_version"), str) or not isinstance(data.get("reason"), str):
         return None
     return data
+
+
+def broken_log(out: Path, task: RunTask, result: dict[str, Any]) -> str | None:
+    """Why the log of a run with ``result`` cannot be kept, or ``None`` when it can.
+
+    The log must be the file stored with the result (its SHA-256, where the result names it), open,
+    and end in the outcome the result states (success and reason): a log truncated or damaged
+    after its result was written is found here and run again, not counted by ``report`` as
+    missing.
+    """
+    log = log_path(out, task)
+    digest = result.get("log_sha256")
+    if isinstance(digest, str):
+        try:
+            with log.open("rb") as fh:
+                actual = hashlib.file_digest(fh, "sha256").hexdigest()
+        except OSError as exc:
+            return f"cannot read its log ({exc.strerror or exc})"
+        if actual != digest:
+            return "its log is not the one stored with the result (truncated or changed)"
+    try:
+        event = read_outcome(log)
+    except LogError as exc:
+        return str(exc).removeprefix(f"{log}: ")
+    success = event["kind"] == "success"
+    if success != result["success"] or event.get("reason") != result["reason"]:
+        return (
+            f"its log ends in {event['kind']} ({event.get('reason')}), the result says "
+            f"{'success' if result['success'] else 'failure'} ({result['reason']})"
+        )
+    return None
 
 
 def _check_campaign_file(out: Path, spec: CampaignSpec, version: str) -> str:
@@ -190,21 +297,14 @@ def _check_campaign_file(out: Path, spec: CampaignSpec, version: str) -> str:
     """
     path = out / CAMPAIGN_FILE
     now = datetime.now(UTC).isoformat(timespec="seconds")
-    old: dict[str, Any] | None = None
+    old: CampaignFile | None = None
     if path.exists():
-        try:
-            old = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError) as exc:
-            raise BlendctlError(
-                f"{path}: not a readable campaign file ({exc}); remove it or use another --out"
-            ) from None
-        if not isinstance(old, dict) or "id" not in old:
-            raise BlendctlError(f"{path}: not a blendctl campaign file; use another --out")
-        spec_before = old.get("spec")
-        before: dict[str, Any] = spec_before if isinstance(spec_before, dict) else {}
-        settings = {"overrides": ("--set", list(spec.overrides)), "models_dir": ("--models", spec.models_dir)}
-        for key, (option, mine) in settings.items():
-            theirs = before.get(key, [] if key == "overrides" else None)
+        old = read_campaign_file(path)
+        settings = {
+            "overrides": ("--set", list(spec.overrides), old.spec.overrides),
+            "models_dir": ("--models", spec.models_dir, old.spec.models_dir),
+        }
+        for option, mine, theirs in settings.values():
             if theirs != mine:
                 raise BlendctlError(
                     f"{out} holds a campaign with {option} {theirs or '(none)'}, not {mine or '(none)'}: "
@@ -212,11 +312,11 @@ def _check_campaign_file(out: Path, spec: CampaignSpec, version: str) -> str:
                 )
     entry = {"at": now, "code_version": version, "spec": asdict(spec)}
     data = {
-        "id": old["id"] if old else uuid.uuid4().hex[:12],
-        "created": old["created"] if old else now,
+        "id": old.id if old else uuid.uuid4().hex[:12],
+        "created": old.created if old else now,
         "spec": asdict(spec),
         "code_version": version,
-        "invocations": [*(old.get("invocations", []) if old else []), entry],
+        "invocations": [*(old.model_dump()["invocations"] if old else []), entry],
     }
     write_atomic(path, json.dumps(data, indent=2).encode(), out / PARTIAL_DIR)
     return str(data["id"])
@@ -249,6 +349,8 @@ def run_campaign(
     if address is not None and backend == "local":
         raise BlendctlError("--address is for --backend dask; the local pool needs none")
     tasks = plan(spec)
+    for task in tasks:  # names are safe file names (the recipe schema); proven here all the same
+        inside(out, log_path(out, task), "--out")
     version = code_version()
     try:
         (out / PARTIAL_DIR).mkdir(parents=True, exist_ok=True)
@@ -262,13 +364,18 @@ def run_campaign(
         pending: list[RunTask] = []
         for task in tasks:
             old = read_result(result_path(out, task))
-            if old is not None and old["code_version"] == version and log_path(out, task).exists():
+            why = None if old is None or old["code_version"] != version else broken_log(out, task, old)
+            if old is not None and old["code_version"] == version and why is None:
                 state.done += 1
                 state.kept += 1
                 state.successes += bool(old["success"])
             else:
+                if why is not None:
+                    state.broken.append((f"{task.variant}/{task.stem}", why))
                 pending.append(task)
         if progress is not None:
+            for name, why in state.broken:
+                progress(state, f"{name}: its result is kept no more, {why}; running it again")
             progress(state, f"{state.kept} runs kept, {len(pending)} to run")
         if not pending:
             return state
@@ -300,6 +407,7 @@ def _store(out: Path, task: RunTask, output: RunOutput, version: str) -> None:
     result = {
         **output.result,
         "log": str(log.relative_to(out)),
+        "log_sha256": hashlib.sha256(output.log_bytes).hexdigest(),
         "code_version": version,
         "recipe_source": task.source,
         "overrides": json.loads(task.metadata.get("overrides", "[]")),

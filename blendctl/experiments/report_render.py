@@ -104,8 +104,16 @@ def terminal_tables(rep: Report) -> list[Table]:
     from rich.markup import escape
     from rich.table import Table
 
+    from blendctl.errors import printable
+
     def cell(value: Any) -> str:
-        return "-" if value is None else f"{value:.3g}" if isinstance(value, float) else escape(str(value))
+        return (
+            "-"
+            if value is None
+            else f"{value:.3g}"
+            if isinstance(value, float)
+            else escape(printable(str(value)))
+        )
 
     shown = []
     tables = rep.tables()

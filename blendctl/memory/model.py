@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +45,7 @@ from torch import nn
 
 from blendctl import code_version
 from blendctl.errors import ModelError
-from blendctl.files import write_atomic
+from blendctl.files import read_limited, write_atomic
 from blendctl.memory import features
 from blendctl.runlog import json_safe
 from blendctl.vocabulary import INPUT_SIZE, MODEL_FOR_KIND, MODEL_NAMES, WINDOW, kinds_for_model
@@ -70,6 +70,13 @@ DEFAULT_STRIDE = 1
 STRIDES: tuple[int, ...] = tuple(n for n in range(1, WINDOW // 2 + 1) if WINDOW % n == 0)
 """Allowed strides [samples]: the divisors of :data:`WINDOW` that leave at least 2 steps
 (1, 2, 4, 5, 10, 20, 25, ...)."""
+
+
+MAX_SIDECAR_BYTES = 1 << 20
+"""Largest sidecar read [bytes]: one is about 35 kB (as a recipe, 1 MiB at most)."""
+
+MAX_WEIGHTS_BYTES = 16 << 20
+"""Largest weights file read [bytes]: the BiLSTM's is about 0.6 MB; a file far larger is not one."""
 
 
 def check_stride(stride: object) -> int:
@@ -237,7 +244,7 @@ def save_model(path: str | Path, model: BiLSTMDetector, sidecar: Mapping[str, An
 
 def _read_sidecar(path: Path) -> dict[str, Any]:
     try:
-        raw = path.read_bytes()
+        raw = read_limited(path, MAX_SIDECAR_BYTES)
     except FileNotFoundError:
         raise ModelError(
             f"{path}: model sidecar not found (a model is NAME.safetensors + NAME.json)"
@@ -246,8 +253,9 @@ def _read_sidecar(path: Path) -> dict[str, Any]:
         raise ModelError(f"{path}: cannot read the model sidecar ({exc.strerror or exc})") from None
     try:
         data = json.loads(raw.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ModelError(f"{path}: model sidecar is not valid JSON ({exc})") from None
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        why = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+        raise ModelError(f"{path}: model sidecar is not valid JSON ({why})") from None
     if not isinstance(data, dict):
         raise ModelError(f"{path}: model sidecar must be a JSON object, not {type(data).__name__}")
     return data
@@ -334,7 +342,7 @@ def load_model(path: str | Path, kind: str | None = None) -> tuple[BiLSTMDetecto
     side = _read_sidecar(sidecar_path)
     name = _check_sidecar(sidecar_path, side, kind)
     try:
-        blob = weights_path.read_bytes()
+        blob = read_limited(weights_path, MAX_WEIGHTS_BYTES)
     except FileNotFoundError:
         raise ModelError(f"{weights_path}: model weights not found") from None
     except OSError as exc:
@@ -385,6 +393,21 @@ def _safetensors_metadata(blob: bytes) -> dict[str, str]:
     n = int.from_bytes(blob[:8], "little")
     if n > len(blob) - 8:
         raise ValueError("header longer than the file")
-    header = json.loads(blob[8 : 8 + n].decode("utf-8"))
+    try:
+        header = json.loads(blob[8 : 8 + n].decode("utf-8"))
+    except RecursionError:
+        raise ValueError("header nested too deeply") from None
     meta = header.get("__metadata__", {}) if isinstance(header, dict) else {}
     return {str(k): str(v) for k, v in meta.items()} if isinstance(meta, dict) else {}
+
+
+def check_models(needed: Iterable[tuple[str, str]], models_dir: Path) -> None:
+    """Load each model of ``needed`` ((model name, a BO kind it must serve) pairs) from ``models_dir``, fully
+    checked (:func:`load_model`): a campaign refuses a corrupt or unfitting model before its first
+    run, as ``blendctl run`` does.
+
+    Raises:
+        ModelError: A model is missing, unreadable, corrupt or does not fit its BO kind (named).
+    """
+    for name, kind in needed:
+        load_model(models_dir / name, kind=kind)

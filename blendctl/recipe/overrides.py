@@ -13,7 +13,6 @@ from blendctl.errors import RecipeError
 from blendctl.recipe.loading import MAX_VALUES, as_json_types, compose_yaml, parse_recipe
 from blendctl.recipe.schema import Recipe
 
-
 MAX_OVERRIDE_BYTES = 64 * 1024
 """Longest ``--set KEY=VALUE`` [bytes, UTF-8]: a recipe is a few kB, one override a line."""
 
@@ -53,14 +52,22 @@ def parse_override(item: str) -> tuple[list[str | int], object]:
         )
     if len(parts) > MAX_KEY_PARTS:
         raise RecipeError(
-            where, [("<override>", f"KEY has {len(parts)} dotted parts; a recipe field has at most {MAX_KEY_PARTS}")]
+            where,
+            [
+                (
+                    "<override>",
+                    f"KEY has {len(parts)} dotted parts; a recipe field has at most {MAX_KEY_PARTS}",
+                )
+            ],
         )
     try:
         value = as_json_types(yaml.safe_load(raw)) if raw.strip() else None
     except yaml.YAMLError as exc:
         raise RecipeError(where, [("<override>", f"the value is not YAML: {exc}")]) from None
     except RecursionError:
-        raise RecipeError(where, [("<override>", "the value is nested too deeply to be a recipe field")]) from None
+        raise RecipeError(
+            where, [("<override>", "the value is nested too deeply to be a recipe field")]
+        ) from None
     except OverflowError:
         raise RecipeError(
             where, [("<override>", f"the value expands to more than {MAX_VALUES} values (YAML aliases?)")]
@@ -101,7 +108,8 @@ def apply_overrides(text: str, overrides: list[str], source: str) -> tuple[Recip
             elif isinstance(node, list) and isinstance(part, int):
                 if not -len(node) <= part < len(node):
                     raise RecipeError(
-                        f"{source} with --set {clip(item)}", [(here, f"has {len(node)} items; no item {part}")]
+                        f"{source} with --set {clip(item)}",
+                        [(here, f"has {len(node)} items; no item {part}")],
                     )
                 if last:
                     node[part] = value

@@ -259,8 +259,9 @@ class NoProgress(_Strict):
 
     min_depth_m: float = Field(gt=0, description="Depth the tip must gain within window_s [m].")
     window_s: float = Field(
-        gt=0, le=MAX_BO_TIMEOUT_S, description="Time over which the depth is measured [s], at most "
-        "MAX_BO_TIMEOUT_S."
+        gt=0,
+        le=MAX_BO_TIMEOUT_S,
+        description="Time over which the depth is measured [s], at most MAX_BO_TIMEOUT_S.",
     )
 
 
@@ -457,8 +458,7 @@ class Pose(_Strict):
     and normalise (qw, qx, qy, qz) with qw = sqrt(max(0, 1 - |v|^2)).
     """
 
-    xyz_m: Vec3 = Field(
-description="Position of the fixture feature in the base frame [m].")
+    xyz_m: Vec3 = Field(description="Position of the fixture feature in the base frame [m].")
     quat_xyz: Vec3 = Field(description="Vector part of the tool orientation quaternion [-].")
 
     @model_validator(mode="before")
@@ -549,13 +549,15 @@ class Randomisation(_Strict):
         0.0,
         ge=0,
         le=MAX_FIXTURE_ERROR_M,
-        description="At most 20 mm (MAX_FIXTURE_ERROR_M). Radius of the uniform disc the fixture's true xy offset is drawn from [m]."
+        description="Radius of the uniform disc the fixture's true xy offset is drawn from [m]; at most "
+        "20 mm (MAX_FIXTURE_ERROR_M).",
     )
     fixture_height_m: float = Field(
         0.0,
         ge=0,
         le=MAX_FIXTURE_ERROR_M,
-        description="At most 20 mm (MAX_FIXTURE_ERROR_M). Half-width of the uniform range of the fixture's true height offset [m]."
+        description="Half-width of the uniform range of the fixture's true height offset [m]; at most "
+        "20 mm (MAX_FIXTURE_ERROR_M).",
     )
     fixture_yaw_rad: float = Field(
         0.0,
@@ -619,7 +621,11 @@ Labels = Annotated[tuple[Label, ...], Field(min_length=1, max_length=MAX_BOS)]
 
 
 def _check_range(
-    v: Range, what: str, allow_negative: bool = False, within: tuple[float, float] | None = None, why: str = ""
+    v: Range,
+    what: str,
+    allow_negative: bool = False,
+    within: tuple[float, float] | None = None,
+    why: str = "",
 ) -> Range:
     """``v`` if it is a range ``low <= high`` (non-negative unless allowed) inside ``within``."""
     lo, hi = v
@@ -955,7 +961,9 @@ class Recipe(_Strict):
             for i, bo in enumerate(bos):
                 if bo.recover is not None and bo.recover.back_to in labels[:i]:
                     again = bos[labels.index(bo.recover.back_to) : i + 1]
-                    longest_s += bo.recover.max_tries * (sum(b.timeout_s for b in again) + blend_s * len(again))
+                    longest_s += bo.recover.max_tries * (
+                        sum(b.timeout_s for b in again) + blend_s * len(again)
+                    )
         return longest_s
 
     @model_validator(mode="after")
@@ -979,7 +987,8 @@ class Recipe(_Strict):
             raise _field_error(
                 "bos",
                 f"a run may last {total_s:.0f} s (every BO to its timeout_s, every recovery used, the "
-                f"post-roll), more than the {MAX_RUN_S:.0f} s (MAX_RUN_S) a run may take; shorten the timeouts",
+                f"post-roll), more than the {MAX_RUN_S:.0f} s (MAX_RUN_S) a run may take; shorten the "
+                "timeouts",
             )
         return self
 

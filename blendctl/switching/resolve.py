@@ -35,6 +35,11 @@ def resolve_method(recipe: rc.Recipe, requested: Method | None, models_dir: Path
     method = Method.LEARNED if requested is None else requested
     if method != Method.LEARNED:
         return method
+    if models_dir.exists() and not models_dir.is_dir():
+        raise BlendctlError(
+            f"{models_dir}: is a file, not a folder; the models are a folder of NAME.safetensors + "
+            f"NAME.json{remedy}"
+        )
     missing = missing_models(recipe, models_dir)
     if missing:
         names = ", ".join(missing)
