@@ -819,6 +819,8 @@ def campaign(
         highlight=False,
         soft_wrap=True,
     )
+    for name, why in state.broken:  # kept results whose logs were broken: run again above
+        err.print(f"[yellow]ran again[/] {escape(name)}: {escape(why)}", highlight=False, soft_wrap=True)
     for name, msg in state.errors:
         err.print(f"[bold red]run error:[/] {escape(name)}: {escape(msg)}", highlight=False, soft_wrap=True)
     if state.errors:

@@ -186,3 +186,37 @@ class ForceTare:
             self._n += 1
         elif t_s >= self._to_s and self._n:
             self.bias, self._n = self._sum / self._n, 0  # fixed from here on
+
+
+REACH_TOLERANCE_M = 1e-3
+"""How close the kinematics must bring the tool tip to a pose for it to count as reachable [m]."""
+
+
+def reach_error(
+    dyn: PandaDynamics, position: F64, rotation: F64, q_start: F64, iterations: int = 300
+) -> float:
+    """How far [m] the tool tip stays from ``position`` (3,) at orientation ``rotation`` (3, 3), base
+    frame, at best within the joint limits: 0 where the Panda reaches the pose with its tool.
+
+    Damped least squares from ``q_start`` (7,) [rad] (the start configuration, tool down), each
+    step clipped to the joint limits; the position and orientation errors are driven together.
+    A pose the recipe asks for that stays more than :data:`REACH_TOLERANCE_M` away cannot be
+    worked at: the run would end in a timeout with no hint why.
+    """
+    model, data, fid = dyn.model, dyn.data, dyn.tip_frame_id
+    lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+    q = np.clip(np.asarray(q_start, dtype=float), lower, upper)
+    damping_sq = 1e-4  # lambda^2 of the damped pseudo-inverse [m^2]
+    best = np.inf
+    for _ in range(iterations):
+        pin.framesForwardKinematics(model, data, q)
+        tip = data.oMf[fid]
+        err = np.concatenate([position - tip.translation, pin.log3(rotation @ tip.rotation.T)])
+        miss = float(np.linalg.norm(err[:3]))
+        best = min(best, miss) if np.linalg.norm(err[3:]) < 1e-2 else best
+        if miss < 0.1 * REACH_TOLERANCE_M and np.linalg.norm(err[3:]) < 1e-3:
+            return 0.0
+        jac = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        step = jac.T @ np.linalg.solve(jac @ jac.T + damping_sq * np.eye(6), err)
+        q = np.clip(q + step, lower, upper)
+    return float(best)

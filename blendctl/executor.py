@@ -44,7 +44,8 @@ from blendctl.control import kernels
 from blendctl.control.poses import quat_to_matrix
 from blendctl.control.pqm import ROT_TOOL_DOWN
 from blendctl.control.tank import tank_step, valve
-from blendctl.dynamics import ForceTare, MomentumObserver, PandaDynamics
+from blendctl.dynamics import REACH_TOLERANCE_M, ForceTare, MomentumObserver, PandaDynamics, reach_error
+from blendctl.errors import ModelError
 from blendctl.foxglove import FoxgloveViews
 from blendctl.referee import Referee, RunEnded
 from blendctl.runlog import Event, RunLogWriter
@@ -67,6 +68,13 @@ Progress = Callable[[float, str], None]
 PolicyFactory = Callable[[GroundTruth], SwitchingPolicy]
 TORQUE_LIMITS = np.asarray(TORQUE_LIMITS_NM)
 """Joint torque limits of the Panda (7,) [Nm]."""
+
+LOG_ALLOWANCE_BYTES = 64 << 20
+"""What a log may hold besides its step rows [bytes]: metadata (recipe, URDF), events and
+Foxglove's 50 Hz topics; a usb run's whole log is a few MB."""
+
+LOG_CHECK_EVERY = 1000
+"""Steps between two looks at the log's size (1 s at 1 kHz) [-]."""
 
 
 @dataclass(frozen=True)
@@ -349,6 +357,9 @@ class _Trial:
     disturber: Disturber
     q_posture: F64
     n_steps: int
+    """The run's hard wall on simulated time: the longest the recipe allows, plus its post-roll [steps]."""
+    max_log_bytes: int
+    """The run's hard wall on its log: every step row uncompressed, plus LOG_ALLOWANCE_BYTES [bytes]."""
 
     @classmethod
     def build(
@@ -368,6 +379,7 @@ class _Trial:
         goal_rotation = quat_to_matrix(pose.quaternion_wxyz())
         tool_model = TOOLS[recipe.tool]
         dyn = PandaDynamics(panda_urdf_with_tool(tool_model))
+        _check_reach(recipe, position, dyn, goal_rotation, np.asarray(setup.q_start))
         # what the simulator builds: the trial's true world
         believed, true_pose, world = build_trial_world(recipe, position, setup)
         truth = GroundTruth(world)
@@ -390,6 +402,8 @@ class _Trial:
         )
         disturber = Disturber(draw_disturbances(recipe, seed), world, [bo.label for bo in recipe.bos])
         longest_s = recipe.longest_run_s()
+        n_steps = math.ceil((longest_s + sim.post_roll_s) / sim.dt_s) + 1
+        row_bytes = 4 * sum(step_fields(len(recipe.bos)).values()) + 8  # float32 row and its stamp
         return cls(
             recipe=recipe,
             position=position,
@@ -406,7 +420,8 @@ class _Trial:
             sequencer=sequencer,
             disturber=disturber,
             q_posture=q_posture,
-            n_steps=math.ceil((longest_s + sim.post_roll_s) / sim.dt_s) + 1,
+            n_steps=n_steps,
+            max_log_bytes=n_steps * row_bytes + LOG_ALLOWANCE_BYTES,
         )
 
     def thresholds(self) -> list[float]:
@@ -509,6 +524,37 @@ class _Trial:
         )
 
 
+def _check_reach(recipe: rc.Recipe, position: str, dyn: PandaDynamics, rotation: F64, q_start: F64) -> None:
+    """Refuse a position the Panda cannot work at with this tool, before the first step.
+
+    The recipe schema bounds every position by the arm's reach alone (no kinematics there); here
+    the kinematics with the recipe's tool check the feature itself and each move-to-pose target
+    above it, at the recipe's orientation.
+
+    Raises:
+        ModelError: A pose stays more than REACH_TOLERANCE_M from the tool tip's reach (named).
+    """
+    xyz = np.asarray(recipe.positions.get(position).xyz_m, dtype=float)
+    targets = {"the position": xyz}
+    for bo in recipe.bos:
+        if isinstance(bo, rc.MoveToPose):
+            targets[f"{bo.label}'s target"] = xyz + np.asarray(bo.offset_m)
+    field = position if position in ("A", "B") else f"training.{position}"
+    for what, target in targets.items():
+        miss = reach_error(dyn, target, rotation, q_start)
+        if miss > REACH_TOLERANCE_M:
+            far = (
+                "cannot point the tool as the recipe asks there"
+                if math.isinf(miss)
+                else (f"stays {miss * 1e3:.1f} mm from it at best")
+            )
+            raise ModelError(
+                f"{recipe.name}: position {position} {[round(float(v), 4) for v in xyz]}: the Panda with "
+                f"{recipe.tool} cannot reach {what} {[round(float(v), 4) for v in target]} (the kinematics "
+                f"{far}); move it (the recipe's positions.{field})"
+            )
+
+
 def run_trial(
     recipe: rc.Recipe,
     recipe_text: str,
@@ -600,7 +646,19 @@ def run_trial(
                     _log_events(log, referee, t, ended)
                 if progress is not None and k % 100 == 0:
                     progress(t, seq.phase)
-            raise RunEnded(False, "bo_timeout", "the run exceeded the sum of the BO timeouts")
+                if k % LOG_CHECK_EVERY == 0 and log.bytes_written > trial.max_log_bytes:
+                    raise RunEnded(
+                        False,
+                        "log_limit",
+                        f"the log reached {log.bytes_written} bytes, more than the {trial.max_log_bytes} "
+                        "its recipe allows (every step uncompressed, and LOG_ALLOWANCE_BYTES)",
+                    )
+            raise RunEnded(
+                False,
+                "bo_timeout",
+                f"the run reached its wall of {trial.n_steps} steps: every BO's timeout, each recovery "
+                "and the post-roll used up",
+            )
         except RunEnded as end:
             return trial.finish(referee.ended(end), log, t, tank, time.perf_counter() - loop_start)
         finally:

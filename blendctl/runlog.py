@@ -288,6 +288,11 @@ class RunLogWriter:
         """Step rows logged so far (buffered ones included)."""
         return self._n_steps + self._n
 
+    @property
+    def bytes_written(self) -> int:
+        """Bytes of the file so far (what the MCAP writer has handed on; its open chunk not yet)."""
+        return self._file.tell()
+
     def add_channel(
         self, topic: str, schema_name: str, schema_encoding: str, schema: str | bytes, message_encoding: str
     ) -> int:

@@ -13,6 +13,7 @@ import math
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -134,6 +135,34 @@ def test_interrupted_campaign_run_again_gives_the_same_counts(
     ref_report, new_report = build_report(collect(reference)), build_report(collect(out))
     assert new_report.success == ref_report.success
     assert new_report.failures == ref_report.failures
+
+
+def test_resume_reruns_kept_runs_whose_logs_are_broken(reference: Path, tmp_path: Path) -> None:
+    """Issue 30: a truncated log, and one changed in place, beside their results: the next
+    invocation says so, runs both again, and the report counts every run; files get the umask."""
+    copy = tmp_path / "copy"
+    shutil.copytree(reference, copy)
+    logs = copy / "runs" / "touch"
+    cut = logs / "A-oracle-s1.mcap"
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
+    changed = logs / "B-baseline-s2.mcap"
+    data = bytearray(changed.read_bytes())
+    data[len(data) // 3] ^= 0xFF  # inside a chunk of steps: its outcome event still reads
+    changed.write_bytes(bytes(data))
+    umask = os.umask(0o022)
+    os.umask(umask)
+    proc = subprocess.run(_cli(copy), capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"{N_RUNS}/{N_RUNS} runs done ({N_RUNS - 2} kept" in proc.stdout
+    for stem in ("A-oracle-s1", "B-baseline-s2"):
+        assert f"ran again touch/{stem}" in proc.stderr, proc.stderr
+    assert _outcomes(copy) == _outcomes(reference)
+    for stem in ("A-oracle-s1", "B-baseline-s2"):
+        assert read_run(logs / f"{stem}.mcap").outcome is not None
+    rep = build_report(collect(copy))
+    assert rep.n_runs == N_RUNS and not rep.skipped
+    for path in (copy / "campaign.json", cut, logs / "A-oracle-s1.json"):
+        assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~umask, path
 
 
 def test_report_agrees_with_a_hand_count_of_the_result_files(reference: Path) -> None:

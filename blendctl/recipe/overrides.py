@@ -5,6 +5,7 @@ Imports nothing heavy (PyYAML only, besides this package).
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import yaml
@@ -18,6 +19,10 @@ MAX_OVERRIDE_BYTES = 64 * 1024
 
 MAX_KEY_PARTS = 16
 """Most dotted parts of an override's KEY: the deepest recipe field is about 6 deep."""
+
+
+_INDEX = re.compile(r"-?[0-9]{1,9}")
+"""A list index in an override's KEY."""
 
 
 def clip(item: str, limit: int = 100) -> str:
@@ -74,10 +79,8 @@ def parse_override(item: str) -> tuple[list[str | int], object]:
         ) from None
     if value is None:
         raise RecipeError(where, [("<override>", "the value is empty")])
-    # a list index is a short number; a longer run of digits stays a key (and fails as one)
-    path: list[str | int] = [
-        int(p) if p.strip().lstrip("-").isdigit() and len(p.strip()) < 10 else p.strip() for p in parts
-    ]
+    # a list index is a short ASCII number ('²'.isdigit() too); anything else stays a key
+    path: list[str | int] = [int(p) if _INDEX.fullmatch(p.strip()) else p.strip() for p in parts]
     return path, value
 
 
