@@ -13,6 +13,7 @@ import os
 import secrets
 import stat
 from pathlib import Path
+from typing import Any
 
 from blendctl.errors import BlendctlError
 
@@ -100,7 +101,7 @@ def read_limited(path: Path, max_bytes: int) -> bytes:
         return fh.read(max_bytes + 1)[:max_bytes]
 
 
-def parse_json(text: str | bytes) -> object:
+def parse_json(text: str | bytes) -> Any:
     """JSON text as Python data; any problem, deep nesting included, as one ``ValueError``.
 
     Raises:
@@ -114,7 +115,7 @@ def parse_json(text: str | bytes) -> object:
         raise ValueError(f"not UTF-8 text ({exc.reason})") from None
 
 
-def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES) -> object:
+def read_json(path: Path, max_bytes: int = MAX_JSON_BYTES) -> Any:
     """The JSON file at ``path``, read within ``max_bytes`` and parsed within the parser's depth.
 
     Raises:

@@ -19,6 +19,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from blendctl import code_dirty
+from blendctl.files import parse_json
 
 DEPENDENCIES = ("mujoco", "pin", "torch", "numpy", "numba")
 """Distributions whose versions every log records (``pin`` is pinocchio's; numba compiles the
@@ -95,7 +96,7 @@ def model_hashes(metadata: Mapping[str, str]) -> dict[str, str]:
     Raises:
         ValueError: The ``models`` entry is not the JSON :func:`run_provenance` writes.
     """
-    entry = json.loads(metadata.get("models", "{}"))
+    entry = parse_json(metadata.get("models", "{}"))
     try:
         return {str(name): str(file["sha256"]) for name, file in entry.items()}
     except (AttributeError, TypeError, KeyError):

@@ -42,7 +42,7 @@ from blendctl.errors import BlendctlError
 from blendctl.experiments.backends import open_backend
 from blendctl.experiments.locks import folder_lock
 from blendctl.experiments.tasks import RunOutput, RunTask
-from blendctl.files import write_atomic
+from blendctl.files import parse_json, read_limited, write_atomic
 from blendctl.vocabulary import (
     EVALUATION_SEEDS,
     RECORD_DERIVED_BLOCKS_START,
@@ -59,6 +59,9 @@ MAX_RUNS = 40
 ``MAX_ATTEMPTS_FACTOR * MAX_RUNS`` attempts fit one seed block (``SEED_BLOCK_SIZE``)."""
 FAILED_DIR = "failed"
 FAILED_LOG = "failed.jsonl"
+
+MAX_FAILURES_BYTES = 64 << 20
+"""Largest noted-failures file read [bytes]: one line of ~200 bytes per failed attempt."""
 PARTIAL_DIR = ".partial"
 
 
@@ -277,9 +280,13 @@ def _read_failures(path: Path) -> dict[tuple[str, int], dict[str, Any]]:
     noted: dict[tuple[str, int], dict[str, Any]] = {}
     if not path.exists():
         return noted
-    for line in path.read_text(encoding="utf-8").splitlines():
+    try:
+        text = read_limited(path, MAX_FAILURES_BYTES).decode("utf-8", "replace")
+    except OSError as exc:
+        raise BlendctlError(f"{path}: cannot read the noted failures ({exc.strerror or exc})") from None
+    for line in text.splitlines():
         try:
-            entry = json.loads(line)
+            entry = parse_json(line)
             noted.setdefault((str(entry["position"]), int(entry["seed"])), entry)
         except (ValueError, KeyError, TypeError):
             continue

@@ -10,7 +10,6 @@ reader of a log's BO timeline, :func:`~blendctl.timeline.bo_timeline`.
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -20,6 +19,7 @@ from typing import Any
 
 from blendctl.errors import BlendctlError
 from blendctl.experiments.report_tables import RunRecord, Switch
+from blendctl.files import parse_json
 from blendctl.provenance import model_hashes
 from blendctl.runlog import RunLog, read_run
 from blendctl.timeline import bo_timeline, find_logs, process_end_s
@@ -65,7 +65,7 @@ def _read(path: Path) -> tuple[RunRecord, dict[str, str]]:
     timeline = bo_timeline(run)  # LogError: no valid recipe, an event without a time
     try:
         seed = int(meta["seed"])
-        overrides = tuple(json.loads(meta.get("overrides", "[]")))
+        overrides = tuple(parse_json(meta.get("overrides", "[]")))
         models = model_hashes(meta)
     except (ValueError, TypeError) as exc:
         raise BlendctlError(f"unreadable metadata ({exc})") from None

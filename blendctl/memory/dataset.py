@@ -46,7 +46,6 @@ processes and positions; the validation leaves one training position out at a ti
 
 from __future__ import annotations
 
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from blendctl.errors import BlendctlError, LogError
+from blendctl.files import read_json
 from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
 from blendctl.recipe import Recipe
@@ -209,7 +209,7 @@ def read_labels(log: Path) -> tuple[str, list[BOLabel]]:
     """
     labels = read_label_file(log)
     try:
-        source = str(json.loads(labels_path(log).read_text(encoding="utf-8")).get("labeller") or "labels")
+        source = str(read_json(labels_path(log)).get("labeller") or "labels")
     except (OSError, ValueError, AttributeError):
         source = "labels"
     return source, list(labels.bos)

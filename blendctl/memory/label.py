@@ -84,7 +84,7 @@ from typing import Any
 import numpy as np
 
 from blendctl.errors import LogError
-from blendctl.files import write_atomic
+from blendctl.files import MAX_JSON_BYTES, parse_json, read_limited, write_atomic
 from blendctl.runlog import RunLog
 from blendctl.timeline import BOSpan, bo_timeline, run_dt_s
 from blendctl.vocabulary import MODEL_FOR_KIND, PQM_NAMES, EventKind
@@ -480,13 +480,13 @@ def read_labels(log_path: str | Path) -> RunLabels:
     log = Path(log_path)
     path = labels_path(log)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = read_limited(path, MAX_JSON_BYTES)
     except FileNotFoundError:
         raise LogError(f"{path}: no labels file for {log} (run `blendctl label {log}`)") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise LogError(f"{path}: cannot read the labels file ({exc})") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read the labels file ({exc.strerror or exc})") from None
     try:
-        data = json.loads(text)
+        data = parse_json(raw)
     except ValueError as exc:
         raise LogError(f"{path}: not JSON ({exc})") from None
     labels = RunLabels.from_json(data, str(path))
