@@ -42,7 +42,7 @@ from blendctl.errors import BlendctlError
 from blendctl.experiments.backends import open_backend
 from blendctl.experiments.locks import folder_lock
 from blendctl.experiments.tasks import RunOutput, RunTask
-from blendctl.files import parse_json, read_limited, write_atomic
+from blendctl.files import inside, parse_json, read_limited, write_atomic
 from blendctl.vocabulary import (
     EVALUATION_SEEDS,
     RECORD_DERIVED_BLOCKS_START,
@@ -189,7 +189,7 @@ class _Variant:
             raise BlendctlError(f"{recipe.name}: the recipe has no training positions to record at")
         self.text, self.source = text, source
         self.runs, self.start, self.limit = runs, start, MAX_ATTEMPTS_FACTOR * runs
-        self.folder = out / recipe.name
+        self.folder = inside(out, out / recipe.name, "--out")  # a safe file name: proven here
         self.outcomes: dict[int, bool] = {}
         self.failures: dict[tuple[str, int], dict[str, Any]] = {}
         """The noted failures (``failed.jsonl``) by (position, seed)."""

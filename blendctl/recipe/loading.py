@@ -277,15 +277,14 @@ def _explain(err: Any, loc: _Loc, data: object) -> str:
     return str(err["msg"]) + got
 
 
-_UNION_NOUNS = {"bos": "BO", "disturbances": "disturbance", "condition": "condition"}
-"""What one item of a tagged union is called in messages, by the field that holds it."""
-
-
 def _union_noun(path: list[int | str]) -> str:
-    """``BO`` for ``bos.1``, ``disturbance`` for ``simulation.disturbances.0``: the named field, not
-    a list index."""
+    """What one item of a tagged union is called in messages, from the field that holds it: ``BO``
+    for ``bos.1``, ``condition`` for ``termination.condition``, the singular of a list's name
+    (``simulation.disturbances.0``), never a list index."""
     name = next((str(p) for p in reversed(path) if isinstance(p, str)), "")
-    return _UNION_NOUNS.get(name, name or "item")
+    if name == "bos":
+        return "BO"
+    return (name[:-1] if isinstance(path[-1], int) and name.endswith("s") else name) or "item"
 
 
 def _drop_follow_ups(errors: list[Any]) -> list[Any]:

@@ -26,8 +26,10 @@ _INDEX = re.compile(r"-?[0-9]{1,9}")
 
 
 def clip(item: str, limit: int = 100) -> str:
-    """An override as a message shows it: whole up to ``limit`` characters, else its start and ``...``."""
-    return item if len(item) <= limit else item[: limit - 3] + "..."
+    """An override as a message shows it, on one line: whole up to ``limit`` characters, else its
+    start and ``...``; a line break or another control character as its escape (``\\n``)."""
+    shown = item if len(item) <= limit else item[: limit - 3] + "..."
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in shown)
 
 
 def parse_override(item: str) -> tuple[list[str | int], object]:
