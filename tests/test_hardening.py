@@ -22,7 +22,7 @@ from typing import Any, get_args
 import numpy as np
 import pytest
 import yaml
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner, Result
 
@@ -253,6 +253,29 @@ def test_the_run_has_a_wall_on_simulated_time_and_log_size() -> None:
     wall_s = recipe.longest_run_s() + recipe.simulation.post_roll_s
     assert trial.n_steps == math.ceil(wall_s / recipe.simulation.dt_s) + 1
     assert LOG_ALLOWANCE_BYTES < trial.max_log_bytes < LOG_ALLOWANCE_BYTES + 8 * trial.n_steps * 1000
+
+
+def test_the_walls_end_a_run_with_a_clear_reason_in_a_valid_log(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each wall met on purpose (made tiny): the run ends with its reason, the log closes and reads."""
+    from blendctl import executor
+    from blendctl.recipe import Recipe
+    from blendctl.runlog import read_run
+
+    recipe = parse_recipe(TOUCH_TEXT)
+    with monkeypatch.context() as patch:  # simulated time: 0.2 s of BOs and the post-roll
+        patch.setattr(Recipe, "longest_run_s", lambda self: 0.2)
+        result = executor.run_trial(recipe, TOUCH_TEXT, "A", "oracle", 1, tmp_path / "time.mcap")
+    assert (result.reason, result.success) == ("bo_timeout", False)
+    assert "wall of 701 steps" in result.detail
+    log = read_run(tmp_path / "time.mcap")
+    assert log.outcome is not None and log.outcome["reason"] == "bo_timeout" and log.n_steps == 701
+    with monkeypatch.context() as patch:  # log size: nothing allowed beyond the rows
+        patch.setattr(executor, "LOG_ALLOWANCE_BYTES", -(10**9))
+        result = executor.run_trial(recipe, TOUCH_TEXT, "A", "oracle", 1, tmp_path / "size.mcap")
+    assert (result.reason, result.success) == ("log_limit", False) and "bytes" in result.detail
+    assert read_run(tmp_path / "size.mcap").outcome["reason"] == "log_limit"  # type: ignore[index]
 
 
 # --- 4. --set within limits, and every file blendctl reads -------------------------------------------
@@ -505,6 +528,14 @@ def test_write_atomic_creates_files_with_the_umask(tmp_path: Path, umask: int) -
 # the example counts. Each case ends in a validated recipe or in a RecipeError the CLI prints.
 
 
+FUZZ: dict[str, Any] = {
+    "deadline": None,
+    "derandomize": True,  # the same cases every run: a failure here is reproducible, the time fixed
+    "database": None,  # nothing written into the checkout
+    "suppress_health_check": [HealthCheck.too_slow],
+}
+
+
 def _leaf_paths(data: object, prefix: tuple[str | int, ...] = ()) -> list[tuple[str | int, ...]]:
     if isinstance(data, dict):
         return [p for k, v in data.items() for p in _leaf_paths(v, (*prefix, k))] or [prefix]
@@ -549,13 +580,16 @@ def _validate_level(text: str, overrides: list[str]) -> None:
         assert message and not any(c in message for c in "\x1b\u202e")
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=200, **FUZZ)
 @given(key=st.sampled_from(KEYS) | st.text(max_size=30), value=_YAML_TEXT)
+@example(key="²", value="0.0")  # found by this test: '²'.isdigit() is true, int('²') raised
+@example(key="description", value="[" * 40 + "]" * 40)  # the issue's RecursionError
+@example(key="description", value=_BOMB)  # the issue's alias bomb (OverflowError)
 def test_fuzz_set_values_end_in_a_recipe_or_a_clear_error(key: str, value: str) -> None:
     _validate_level(TOUCH_TEXT, [f"{key}={value}"])
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, **FUZZ)
 @given(
     path=st.sampled_from([p for p in _leaf_paths(TOUCH) if p]),
     value=st.recursive(
