@@ -86,10 +86,13 @@ def test_cli_run_json_and_exit_code(tmp_path: Path) -> None:
 
 
 def _slow_touch(tmp_path: Path, touch_text: str) -> Path:
-    """touch, but establish contact never reaches the plate and waits 600 s for its timeout."""
+    """touch, but establish contact never reaches the plate and waits the longest timeout a recipe
+    may have (MAX_BO_TIMEOUT_S, 120 s) for it."""
+    from blendctl.recipe.schema import MAX_BO_TIMEOUT_S
+
     data = yaml.safe_load(touch_text)
     data["bos"][1]["max_travel_m"] = 0.005
-    data["bos"][1]["timeout_s"] = 600.0
+    data["bos"][1]["timeout_s"] = MAX_BO_TIMEOUT_S
     path = tmp_path / "slow.yaml"
     path.write_text(yaml.safe_dump(data), encoding="utf-8")
     return path
