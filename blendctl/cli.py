@@ -27,12 +27,12 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.markup import escape
+from rich.markup import escape as _markup_escape
 from rich.table import Table
 from typer.core import TyperGroup
 
 from blendctl import code_version
-from blendctl.errors import BlendctlError, RecipeError
+from blendctl.errors import BlendctlError, RecipeError, printable
 from blendctl.experiments.render_options import VideoOptions, check_video_path
 from blendctl.vocabulary import (
     CAMPAIGN_METHODS,
@@ -61,8 +61,6 @@ named here (or one named but not there) does not break it: unnamed ones come las
 def _error(message: str) -> None:
     """Print ``error: <message>`` on stderr: one prefix, whatever the message began with."""
     text = message.removeprefix("error:").lstrip() if message.startswith("error:") else message
-    for python, flag in CLI_WORDS.items():  # a library's message may name its Python argument
-        text = text.replace(python, flag)
     err.print(f"[bold red]error:[/] {escape(text)}", highlight=False, soft_wrap=True)
 
 
@@ -117,8 +115,11 @@ JSON_SCHEMA_VERSION = 1
 """Version of the JSON objects the CLI prints (``run --json``, ``inspect --json``); each carries it
 as ``schema_version``, beside ``code_version``. Raised when a key goes or changes its meaning."""
 
-CLI_WORDS = {"allow_truncated=True": "--allow-truncated"}
-"""Python arguments that library messages name, and the CLI flag a user passes instead."""
+
+def escape(text: str) -> str:
+    """User text (a name, a path, a log's metadata) for rich: control characters written as their
+    escapes (:func:`~blendctl.errors.printable`), then rich's markup escaped."""
+    return _markup_escape(printable(text))
 
 
 def _json_line(obj: dict[str, object]) -> None:
@@ -169,12 +170,12 @@ def _fail(exc: BlendctlError) -> typer.Exit:
 def _message(exc: BlendctlError) -> str:
     """What the user reads: a recipe's problems as ``file:line: field: message`` lines."""
     if not isinstance(exc, RecipeError):
-        return str(exc)
+        return printable(str(exc))
     lines = [f"{exc.path}: invalid recipe"]
     for where, what in exc.problems:
         line, field = _line_and_field(where)
         lines.append(f"{exc.path}:{line}: {field}{what}" if line else f"{exc.path}: {field}{what}")
-    return "\n".join(lines)
+    return printable("\n".join(lines))
 
 
 def _line_and_field(where: str) -> tuple[str, str]:
@@ -426,8 +427,13 @@ def run(
     )
     with _handled():
         method = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy).value
-    folder = log.parent if log is not None else (log_dir or Path("logs")) / recipe.name
+    from blendctl.files import inside
+
+    root = log_dir or Path("logs")
+    folder = log.parent if log is not None else root / recipe.name
     with _handled():
+        if log is None:  # the name is a safe file name: proven here (--log is the user's own path)
+            inside(root, folder, "--log-dir")
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -449,7 +455,9 @@ def run(
         for i in range(trials):
             trial_seed = seed + i
             task = progress.add_task(f"{recipe.name} {pos} {method} seed {trial_seed}", total=horizon, bo="")
-            log_path = log or folder / LOG_NAME.format(pos=pos, method=method, seed=trial_seed)
+            log_path = log or inside(
+                root, folder / LOG_NAME.format(pos=pos, method=method, seed=trial_seed), "--log-dir"
+            )
             kept = _keep_earlier(log_path)
             if kept is not None:
                 progress.console.print(
@@ -610,18 +618,11 @@ def inspect(
     Each event names its BO and, where it says, its cause: what ended a BO (detector,
     threshold, true_end, pose_reached, risen_above, settled), a recovery's or a failure's reason.
     """
-    from blendctl.errors import LogError
     from blendctl.runlog import read_run, summarize
     from blendctl.timeline import event_rows
 
     with _handled():
-        try:
-            run = read_run(log, allow_truncated=allow_truncated)
-        except LogError as exc:  # the library's message names its Python argument: say the flag
-            msg = str(exc)
-            for python, flag in CLI_WORDS.items():
-                msg = msg.replace(python, flag)
-            raise LogError(msg) from None
+        run = read_run(log, allow_truncated=allow_truncated)
     summary = summarize(run) | {"events": event_rows(run)}  # each with its BO and cause
     if as_json:
         _json_line(summary | {"metadata": run.metadata})
@@ -993,7 +994,9 @@ def campaign(
         progress.update(bar, total=state.total, completed=state.done, ok=state.successes, rtf=rtf, last=line)
         if not err.is_terminal:  # a log file or CI: one plain line per run instead of the live bar
             err.print(
-                f"[{state.done}/{state.total}] {state.successes} ok, {wall:.0f} s, RTF {rtf}: {line}",
+                printable(
+                    f"[{state.done}/{state.total}] {state.successes} ok, {wall:.0f} s, RTF {rtf}: {line}"
+                ),
                 highlight=False,
                 markup=False,
                 soft_wrap=True,
@@ -1008,6 +1011,8 @@ def campaign(
         highlight=False,
         soft_wrap=True,
     )
+    for name, why in state.broken:  # kept results whose logs were broken: run again above
+        err.print(f"[yellow]ran again[/] {escape(name)}: {escape(why)}", highlight=False, soft_wrap=True)
     for name, msg in state.errors:
         _error(f"run {name} raised: {msg}")
     if state.errors:
