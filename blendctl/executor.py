@@ -254,6 +254,8 @@ def build_trial_world(
         recipe.simulation.dt_s,
         setup.tool_error,
         setup.retention_scale,
+        # a bumped fixture is clamped on a sprung mount; the others stay welded, as they were
+        sprung_mount=any(isinstance(d, rc.FixtureShift) for d in recipe.simulation.disturbances),
     )
     return believed, true_pose, world
 

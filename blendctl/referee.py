@@ -1,6 +1,8 @@
 """The referee: judges a run from the ground truth, beside the control loop, never inside it.
 
-It ends a run when the true contact force exceeds the recipe's limit (a controller fault), when
+It ends a run when the part is damaged: the true net force the tool exerts on the fixture stays
+above the recipe's limit for :data:`DAMAGE_HOLD_S` (``damage``, strict, which no recovery undoes;
+NaN states and torques are the executor's ``controller_fault``), when
 a BO ended by a non-oracle switch is not followed by its true end event within
 :data:`PREMATURE_GRACE_S` (a premature transition), and after the post-roll it gives the
 verdict: success when the fixture's goal is met, ``process_not_complete`` otherwise. A last BO
@@ -10,12 +12,24 @@ short when the threshold fires stays short), which the final verdict reports.
 
 from __future__ import annotations
 
+import math
+
 from blendctl import recipe as rc
 from blendctl.sim.truth import GroundTruth
 from blendctl.switching.oracle import true_end
 
 PREMATURE_GRACE_S = 0.25
 """A BO's true end event may follow its detected end by at most this much [s]."""
+DAMAGE_HOLD_S = 0.02
+"""The net force on the part must stay above its limit this long to damage it [s].
+
+A load breaks a part when the part carries it, not when the contact solver meets a one-step
+overlap: with the contacts' solref time constant of 4 ms (:data:`~blendctl.sim.scene.CONTACT_SOLREF`)
+a penetration transient decays within five time constants, 20 ms, so a force still above the
+limit after 20 ms (21 control steps at 1 kHz) is a load the part bears. It is also the order of
+the windows a robot filters its own collision detection over, and short beside the 0.1-0.3 s of
+the pushes and the 50 ms of a bump, so a real overload is never missed.
+"""
 
 
 class RunEnded(Exception):  # noqa: N818 - control flow, not an error
@@ -41,7 +55,8 @@ class Referee:
     Args:
         truth: The world's truth port.
         bos: The recipe's BO sequence.
-        max_contact_force_n: True contact force above which the run is a controller fault [N].
+        max_contact_force_n: The part's limit on the true net force the tool exerts on it; held
+            above it for :data:`DAMAGE_HOLD_S` the part is damaged [N].
     """
 
     def __init__(
@@ -51,6 +66,8 @@ class Referee:
         self._bos = bos
         self._max_force = max_contact_force_n
         self._lenient = lenient
+        self._above_since: float | None = None  # when the net force on the part went above the limit
+        self._above_peak_n = 0.0
         self._pending: list[tuple[int, float]] = []  # (BO index, switch time) awaiting its true end
         self.strict_failures: list[tuple[str, str]] = []
         """(reason, detail) of each failure the run went on after (lenient: recovery on)."""
@@ -59,13 +76,22 @@ class Referee:
 
     def check(self, t_s: float) -> None:
         """Per step, after :meth:`GroundTruth.update`; raises :class:`RunEnded` on a fault."""
-        force = self._truth.normal_force_n
-        if force > self._max_force:
-            raise RunEnded(
-                False,
-                "controller_fault",
-                f"contact force {force:.0f} N above the {self._max_force:.0f} N limit",
-            )
+        f = self._truth.fixture_force_n
+        force = math.hypot(f[0], f[1], f[2])
+        if force <= self._max_force:
+            self._above_since = None
+        elif self._above_since is None:
+            self._above_since, self._above_peak_n = t_s, force
+        else:
+            self._above_peak_n = max(self._above_peak_n, force)
+            held = t_s - self._above_since
+            if held >= DAMAGE_HOLD_S - 1e-9:
+                raise RunEnded(
+                    False,
+                    "damage",
+                    f"net force on the part above the {self._max_force:.0f} N limit for "
+                    f"{held * 1000:.0f} ms from {self._above_since:.3f} s (peak {self._above_peak_n:.0f} N)",
+                )
         if not self._pending:
             return
         for idx, t_switch in list(self._pending):
@@ -102,8 +128,9 @@ class Referee:
         self.strict_failures.append((reason, detail))
 
     def ended(self, end: RunEnded) -> RunEnded:
-        """How the run ends when ``end`` stops it: an earlier noted failure stays the strict reason."""
-        if end.success or not self.strict_failures or end.reason == self.strict_failures[0][0]:
+        """How the run ends when ``end`` stops it: an earlier noted failure stays the strict reason,
+        except damage, which is always the reason (a broken part, whatever went before)."""
+        if end.success or not self.strict_failures or end.reason in (self.strict_failures[0][0], "damage"):
             return end
         reason, detail = self.strict_failures[0]
         return RunEnded(False, reason, f"{detail}; then {end.detail}", completed=False)

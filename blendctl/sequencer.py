@@ -27,7 +27,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
 from blendctl.control.bos import BOContext, reference
-from blendctl.control.ufic import Reference, UficGains, ufic, ufic_into
+from blendctl.control.ufic import Reference, UficGains, pose_integral_limits, ufic, ufic_into
 from blendctl.referee import RunEnded
 from blendctl.runlog import Event
 from blendctl.state import F64, RobotState
@@ -73,8 +73,16 @@ class Command(NamedTuple):
     """Events of this step, in the order they happened."""
 
 
-def gains_of(g: rc.Gains) -> UficGains:
-    """The UFIC gains of (4)-(5) as arrays, from a recipe's ``gains``."""
+def gains_of(g: rc.Gains, condition: rc.Condition | None = None) -> UficGains:
+    """The UFIC gains of (4)-(5) as arrays, from a recipe's ``gains``; a BO that ends on reaching a
+    pose (``condition``) gets its force integral bounded to keep that pose reachable
+    (:func:`~blendctl.control.ufic.pose_integral_limits`: the move-to-pose windup)."""
+    stiffness = np.asarray(g.stiffness, dtype=float)
+    limits = None
+    if isinstance(condition, rc.PoseReached):
+        limits = pose_integral_limits(
+            stiffness, condition.tolerance_m, condition.tolerance_rad, condition.tolerance_z_m
+        )
     return UficGains(
         stiffness=np.asarray(g.stiffness, dtype=float),
         damping=None if g.damping == "critical" else np.asarray(g.damping, dtype=float),
@@ -83,6 +91,7 @@ def gains_of(g: rc.Gains) -> UficGains:
         force_p=g.force_p,
         force_i=g.force_i,
         integral_limit=g.force_integral_limit,
+        axis_limits=limits,
     )
 
 
@@ -176,7 +185,7 @@ class BOSequencer:
     ) -> None:
         if not bos:
             raise ValueError("a BO sequence needs at least one BO")
-        self.slots = [Slot(bo, gains_of(bo.gains)) for bo in bos]
+        self.slots = [Slot(bo, gains_of(bo.gains, bo.termination.condition)) for bo in bos]
         self.n_bos = len(self.slots)
         self._labels = [bo.label for bo in bos]
         self._blending = blending

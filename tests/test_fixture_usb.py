@@ -65,7 +65,7 @@ class PlugScene:
 
     def flags(self) -> dict[str, bool]:
         """The socket's flags, with the true normal force of the plug on the socket."""
-        _, normal_n = contact_wrench(
+        _, normal_n, _ = contact_wrench(
             self.data, self.tool_mask, ~self.tool_mask, self.fixture_mask, np.zeros(3)
         )
         flags = self.socket.flags(self.model, self.data, normal_n)

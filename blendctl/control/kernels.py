@@ -155,7 +155,7 @@ def feedforward_wrench(
     return mat_vec(lambda_c, acceleration - mat_vec(jdot, qd)) + mat_vec(jbar.T, mat_vec(coriolis, qd))
 
 
-@njit(types.void(M, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, f8, f8, M), cache=True)
+@njit(types.void(M, M, M, M, M, V, M, V, V, M, V, V, V, V, V, f8, f8, V, f8, M), cache=True)
 def ufic_wrench(
     gain_table: F64,
     lambda_c: F64,
@@ -174,7 +174,7 @@ def ufic_wrench(
     integral: F64,
     force_p: float,
     force_i: float,
-    integral_bound: float,
+    integral_bound: F64,
     dt_s: float,
     out: F64,
 ) -> None:  # pragma: no cover - compiled
@@ -202,7 +202,7 @@ def ufic_wrench(
         d = max(d, gain_table[3, i])
         f_imp = gain_table[0, i] * x_err + d * (ref_velocity[i] - twist[i]) + feedforward[i]
         err = wrench_desired[i] + wrench_ext[i]
-        acc = min(integral_bound, max(-integral_bound, integral[i] + err * dt_s))
+        acc = min(integral_bound[i], max(-integral_bound[i], integral[i] + err * dt_s))
         integral[i] = acc
         f_frc = wrench_desired[i] + force_p * err + force_i * acc
         out[0, i] = f_imp + f_frc

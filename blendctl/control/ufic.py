@@ -13,6 +13,15 @@ The force term (5) regulates the wrench the robot exerts on the environment, -f_
 
 with the integral clamped per axis (anti-windup). Critical damping is per axis,
 D_ii = 2 zeta sqrt(M_C,ii K_ii), floored by ``min_damping``.
+
+A BO that ends on reaching a pose (move-to-pose) tracks f_d = 0 in free space, where the force
+error is zero and the integral no longer changes: whatever it gathered while the tool was still
+held (a stalled plug's push, a peg pulled out against friction) stays, and at rest
+K_C x~ + K_i integral = 0 holds the tool x~ = -K_i integral / K_C off its target for good. Measured
+(peg-lt, oracle, training position T1, seed 1, push during the insert): after the retreat the
+integral held 3 N sideways and the tool 4.4 mm beside the approach pose, outside the 2 mm
+tolerance, until the BO timed out. :func:`pose_integral_limits` bounds the integral's share so
+that its offset stays within half the BO's tolerance.
 """
 
 from __future__ import annotations
@@ -60,8 +69,11 @@ class UficGains:
     """K_i [1/s]."""
     integral_limit: float
     """Bound on |K_i * integral| per axis [N, Nm]."""
-    integral_bound: float = field(init=False)
-    """Bound on |integral| per axis, integral_limit / K_i [N s] (derived; inf when K_i = 0)."""
+    axis_limits: F64 | None = None
+    """Tighter bounds on |K_i * integral| per axis (6,) [N, Nm] (a pose BO's,
+    :func:`pose_integral_limits`); None: ``integral_limit`` on every axis."""
+    integral_bound: F64 = field(init=False)
+    """Bound on |integral| per axis (6,), the smaller limit / K_i [N s] (derived; inf when K_i = 0)."""
     table: F64 = field(init=False)
     """The per-axis constants of the compiled kernel, one (4, 6) argument (derived): K_C; the
     explicit D_C, or -1 per axis for critical damping; 2 zeta sqrt(K_ii), which times
@@ -72,8 +84,37 @@ class UficGains:
         critical_factor = 2.0 * self.damping_ratio * np.sqrt(self.stiffness)
         table = np.array([self.stiffness, fixed, critical_factor, self.min_damping], dtype=float)
         object.__setattr__(self, "table", table)
-        bound = self.integral_limit / self.force_i if self.force_i > 0 else math.inf
+        limit = np.full(6, self.integral_limit)
+        if self.axis_limits is not None:
+            limit = np.minimum(limit, np.asarray(self.axis_limits, dtype=float))
+        bound = limit / self.force_i if self.force_i > 0 else np.full(6, math.inf)
         object.__setattr__(self, "integral_bound", bound)
+
+
+def pose_integral_limits(
+    stiffness: F64, tolerance_m: float, tolerance_rad: float, tolerance_z_m: float | None = None
+) -> F64:
+    """Bounds on |K_i * integral| per axis (6,) [N, Nm] for a BO that ends on reaching a pose.
+
+    At rest in free space (f_d = f_ext = 0) (4)-(5) leave K_C x~ + K_i integral = 0, so a bound
+    b_i on the integral's share offsets the pose by at most b_i / K_ii. Half the tolerance, split
+    over the axes it bounds together, keeps the pose reachable whatever the integral gathered:
+    b_i = K_ii tol / (2 sqrt(n)), n = 3 for a 3D distance (or the orientation), 2 for an xy
+    distance with its own height bound (then b_z = K_zz tol_z / 2). An axis without stiffness has
+    no pose to hold and gets no bound (inf).
+
+    Args:
+        stiffness: K_C diagonal (6,) [N/m, Nm/rad].
+        tolerance_m, tolerance_rad, tolerance_z_m: The BO's pose tolerances [m, rad, m].
+    """
+    k = np.asarray(stiffness, dtype=float)
+    if tolerance_z_m is None:
+        share = np.full(3, tolerance_m / (2.0 * math.sqrt(3.0)))
+    else:
+        xy = tolerance_m / (2.0 * math.sqrt(2.0))
+        share = np.array([xy, xy, 0.5 * tolerance_z_m])
+    share = np.concatenate([share, np.full(3, tolerance_rad / (2.0 * math.sqrt(3.0)))])
+    return np.where(k > 0.0, k * share, math.inf)
 
 
 class UficOutput(NamedTuple):

@@ -646,7 +646,13 @@ class Simulation(_Strict):
         "(default: Table I's BO1).",
     )
     max_contact_force_n: float = Field(
-        150.0, gt=0, description="The run stops as a controller fault above this true contact force [N]."
+        150.0,
+        gt=0,
+        description="The part's damage limit [N]: the true net force the tool exerts on the fixture "
+        "(its contacts' forces summed as vectors), held above it for 20 ms, ends the run as `damage` "
+        "(strict; no recovery undoes it). The default 150 N is the recipes' force limit from before the "
+        "damage verdict, kept unchanged (chosen before any run, never tuned); it stands for a part whose "
+        "datasheet gives no rated load, and a real part's rated load belongs here.",
     )
     disturbances: list[Disturbance] = Field(
         default_factory=list,

@@ -33,7 +33,7 @@ def geom_mask(model: mujoco.MjModel, geom_ids: frozenset[int] | set[int]) -> np.
 
 def contact_wrench(
     data: mujoco.MjData, on: np.ndarray, by: np.ndarray, normal_by: np.ndarray, point: F64
-) -> tuple[F64, float]:
+) -> tuple[F64, float, F64]:
     """Wrench on the geoms of mask ``on`` from contacts with geoms of mask ``by``, about ``point``.
 
     Args:
@@ -41,18 +41,20 @@ def contact_wrench(
             no other layout).
 
     Returns:
-        ((6,) force [N] and moment about ``point`` [Nm] in the world frame, sum of the normal
-        forces of those contacts whose other geom is in ``normal_by`` [N]).
+        ((6,) force [N] and moment about ``point`` [Nm] in the world frame; of those contacts
+        whose other geom is in ``normal_by``: the sum of their normal-force magnitudes [N], and
+        the net force (3,) [N] the ``on`` geoms exert on them, their forces summed as vectors in
+        the world frame).
     """
     if data.ncon == 0:
-        return np.zeros(6), 0.0
+        return np.zeros(6), 0.0, np.zeros(3)
     con = data.contact
     return _sum_contacts(
         con.geom, con.efc_address, con.dim, con.frame, con.pos, data.efc_force, on, by, normal_by, point
     )
 
 
-@njit(types.Tuple((_V, types.float64))(_IM, _IA, _IA, _MA, _MA, _V, _B, _B, _B, _V), cache=True)
+@njit(types.Tuple((_V, types.float64, _V))(_IM, _IA, _IA, _MA, _MA, _V, _B, _B, _B, _V), cache=True)
 def _sum_contacts(
     geom: np.ndarray,
     efc_address: np.ndarray,
@@ -64,10 +66,11 @@ def _sum_contacts(
     by: np.ndarray,
     normal_by: np.ndarray,
     point: np.ndarray,
-) -> tuple[np.ndarray, float]:  # pragma: no cover - compiled
+) -> tuple[np.ndarray, float, np.ndarray]:  # pragma: no cover - compiled
     """See :func:`contact_wrench`."""
     wrench = np.zeros(6)
     normal = 0.0
+    net_on_other = np.zeros(3)  # what ``on`` exerts on the ``normal_by`` geoms: minus what it receives
     for i in range(geom.shape[0]):
         g1, g2 = geom[i, 0], geom[i, 1]
         if on[g1] and by[g2]:
@@ -95,4 +98,7 @@ def _sum_contacts(
         wrench[5] += r0 * fy - r1 * fx
         if normal_by[other]:
             normal += f0
-    return wrench, normal
+            net_on_other[0] -= fx
+            net_on_other[1] -= fy
+            net_on_other[2] -= fz
+    return wrench, normal, net_on_other

@@ -1,9 +1,14 @@
 """Position disturbances of a trial: a bumped fixture and a push on the tool, drawn from the seed.
 
-Both are physical: a fixture shift moves the fixture's body in the MuJoCo model (and with it the
-frame its ground truth is read in), a push is a force applied to the tool's tip body through
-``xfrc_applied``. The believed pose never changes: the controller learns of either only through
-what the robot senses. The draws come from their own stream of the trial's seed, so every
+Both are physical. A fixture shift displaces the set-point of the clamp that holds the fixture on
+its sprung planar mount (:mod:`blendctl.sim.fixtures.mount`): the part follows through a stiff,
+damped spring whose force is limited to the clamp's holding force, so the contact solver sees a
+part with a mass and a velocity, and the ground truth is read where the part truly is. (Before
+issue 27 the fixture's pose was rewritten each step, 40 um a step for a 2 mm bump in 50 ms
+against 15 um of clearance: the solver met penetration, not a moving part; docs/bump-model.md
+compares the two.) A push is a force applied to the tool's tip body through ``xfrc_applied``.
+The believed pose never changes: the controller learns of either only through what the robot
+senses. The draws come from their own stream of the trial's seed, so every
 switching method meets the same disturbances for a seed, and a recipe without disturbances draws
 exactly what it drew before they existed.
 """
@@ -39,9 +44,9 @@ class DrawnShift:
     after_s: float
     """Start, after the BO first became active [s]."""
     offset_m: tuple[float, float, float]
-    """Horizontal displacement of the fixture, base frame [m]."""
+    """Horizontal displacement of the clamp's set-point, base frame [m]."""
     duration_s: float
-    """Time the move takes [s]."""
+    """Time the set-point takes to move (a smoothstep) [s]."""
 
     def describe(self) -> dict[str, Any]:
         """The draw, for the log's event."""
@@ -109,13 +114,15 @@ class Disturber:
 
     Args:
         drawn: The trial's draws (:func:`draw_disturbances`).
-        world: The trial's true world (its model is changed by a fixture shift).
+        world: The trial's true world (built with a sprung mount when a shift is drawn).
         labels: The recipe's BO labels, in order.
     """
 
     def __init__(self, drawn: list[Drawn], world: World, labels: list[str]) -> None:
         self.drawn = drawn
         self._world = world
+        if any(isinstance(d, DrawnShift) for d in drawn) and world.fixture.mount is None:
+            raise ValueError("a fixture shift needs the world built with sprung_mount=True")
         self._bo = [labels.index(d.during) for d in drawn]
         self._t0: list[float | None] = [None] * len(drawn)  # when each one starts [s]
         self._started = [False] * len(drawn)
@@ -156,8 +163,10 @@ class Disturber:
                 start = {"what": kind, "index": j, "during": d.during, **d.describe()}
                 events.append(Event(EventKind.DISTURBANCE, start))
             u = (t_s - t0) / d.duration_s
-            if isinstance(d, DrawnShift):  # the fixture slides to its new place and stays there
-                self._world.fixture.shift(self._world.model, np.asarray(d.offset_m) * _smoothstep(u))
+            if isinstance(d, DrawnShift):  # the clamp is knocked to its new place and stays there
+                mount = self._world.fixture.mount
+                assert mount is not None  # checked at construction
+                mount.set_point(self._world.data, np.asarray(d.offset_m) * _smoothstep(u))
                 if u >= 1.0:
                     self._done[j] = True
                     where = [float(v) for v in self._world.fixture.true_position_m()]

@@ -62,11 +62,13 @@ class World:
         self._not_tool_mask = ~self._tool_mask
         self._fixture_mask = geom_mask(self.model, self.fixture_geom_ids)
 
-    def true_contact_wrench(self) -> tuple[F64, float]:
+    def true_contact_wrench(self) -> tuple[F64, float, F64]:
         """Wrench of all contacts on the tool, acting on the robot, at the tool tip (base frame).
 
         Returns:
-            ((6,) [N, Nm] force and moment about the tip point, normal force on the fixture [N]).
+            ((6,) [N, Nm] force and moment about the tip point; of the tool-fixture contacts, the
+            sum of their normal-force magnitudes [N] and the net force (3,) [N] the tool exerts on
+            the fixture).
         """
         data = self.data
         return contact_wrench(
@@ -112,6 +114,7 @@ def build_world(
     dt_s: float,
     tool_error: ToolError | None = None,
     retention_scale: float = 1.0,
+    sprung_mount: bool = False,
 ) -> World:
     """Compile the scene with the fixture's feature at its true ``pose``.
 
@@ -123,6 +126,8 @@ def build_world(
         dt_s: Physics step [s].
         tool_error: How the real tool differs from its model (None: it is the model).
         retention_scale: Factor on the fixture's retention springs [-].
+        sprung_mount: Clamp the fixture on a sprung planar mount (a trial that bumps it) instead
+            of welding it to the world (:mod:`blendctl.sim.fixtures.mount`).
 
     Raises:
         ModelError: The fixture cannot be built at ``pose``.
@@ -155,9 +160,12 @@ def build_world(
     _add_tool_geoms(spec, tool, friction)
     fixture = make_fixture(fixture_name)
     fixture.retention_scale = retention_scale
+    fixture.sprung = sprung_mount
     fixture.add_to(spec, pose, friction, CONTACT_SOLREF)
+    fixture.finish_mount(spec)
     model = spec.compile()
     data = mujoco.MjData(model)
+    fixture.bind_mount(model)
     fixture.bind(model)
     groups = model.geom_group
     return World(

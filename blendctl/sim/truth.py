@@ -26,14 +26,19 @@ class GroundTruth:
         self.wrench_true: F64 = np.zeros(6)
         """All contacts on the tool, acting on the robot, about the tool tip (6,) [N, Nm]."""
         self.normal_force_n = 0.0
-        """Normal force between tool and fixture [N]."""
+        """Sum of the normal-force magnitudes of the tool-fixture contacts [N] (marks contact; a
+        part squeezed from several sides adds up here without any net load on it)."""
+        self.fixture_force_n: F64 = np.zeros(3)
+        """Net force the tool exerts on the fixture, its contacts' forces summed as vectors, base
+        frame (3,) [N]: the load the part carries (the referee's damage verdict)."""
         self.flags: dict[str, bool] = {}
         """Fixture flags (``contact``, ``inserted``, ...) of this step."""
 
     def update(self) -> None:
         """Read this step's truth (before the controller acts)."""
         world = self._world
-        self.wrench_true, self.normal_force_n = world.true_contact_wrench()
+        world.fixture.follow(world.data)  # a bumped fixture on its sprung mount moves
+        self.wrench_true, self.normal_force_n, self.fixture_force_n = world.true_contact_wrench()
         # Python bools already (Fixture.flags), as the referee's "is False" needs
         self.flags = world.fixture.flags(world.model, world.data, self.normal_force_n)
 
