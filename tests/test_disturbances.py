@@ -24,6 +24,9 @@ from blendctl.experiments.plot import _mark_events, plot_run
 from blendctl.recipe import load_recipe, parse_recipe, recipes_dir
 from blendctl.runlog import read_run
 from blendctl.sim.disturbances import Disturber, DrawnShift, draw_disturbances
+from blendctl.sim.fixtures.base import FixturePose
+from blendctl.sim.fixtures.mount import CLAMP_HOLDING_FORCE_N, CLAMP_STIFFNESS_N_PER_M
+from blendctl.sim.scene import World, build_world
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
@@ -89,8 +92,12 @@ def test_a_fixture_shift_moves_the_true_fixture_and_not_the_believed_one() -> No
     assert kinds == [EventKind.DISTURBANCE, EventKind.DISTURBANCE_END]
     # pending until the step that ends the shift, then never again (the loop stops calling step)
     assert pending[0] and not pending[-1] and pending == sorted(pending, reverse=True)
-    np.testing.assert_allclose(world.data.xpos[frame] - before, [0.002, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(world.fixture.true_position_m(), np.add(true_pose.position_m, [0.002, 0, 0]))
+    # the part followed its clamp's set-point on the spring and settled there (250 ms after the move)
+    np.testing.assert_allclose(world.data.xpos[frame] - before, [0.002, 0.0, 0.0], atol=1e-9)
+    world.fixture.follow(world.data)  # the truth reads it where it is (GroundTruth.update does this)
+    np.testing.assert_allclose(
+        world.fixture.true_position_m(), np.add(true_pose.position_m, [0.002, 0, 0]), atol=1e-9
+    )
     # the truth is read in the moved frame: the old feature point is now 2 mm off in fixture x
     old_feature = world.fixture.to_fixture_frame(np.asarray(true_pose.position_m))
     assert np.linalg.norm(old_feature) == pytest.approx(0.002, abs=1e-9)
@@ -108,7 +115,10 @@ def test_the_run_log_records_the_shift_and_the_true_pose_after_it(tmp_path: Path
     assert end[0]["t_s"] - start[0]["t_s"] == pytest.approx(0.05, abs=1.5e-3)
     meta = read_run(log).metadata
     true = [float(v) for v in meta["true_feature_m"].split(",")]
-    assert end[0]["true_feature_m"] == pytest.approx(np.add(true, [0.002, 0.0, 0.0]))
+    # where the part is when its set-point arrives: behind it by the spring's lag, about 2 zeta /
+    # omega = 7 ms of the move for the 1.35 kg plate on 1e5 N/m (measured: 0.26 mm short of 2 mm)
+    moved = np.subtract(end[0]["true_feature_m"], true)
+    assert 0.0015 < moved[0] < 0.002 and moved[1:] == pytest.approx([0.0, 0.0], abs=1e-9)
     assert meta["goal_position_m"] == ",".join(repr(float(v)) for v in recipe.positions.A.xyz_m)
     assert result.reason in ("success", "process_not_complete")  # the plate is flat: touch still works
 
@@ -273,3 +283,64 @@ def test_validate_refuses_them_with_exit_2_and_the_line(
     lines = text.splitlines()[: int(named.group(1))]
     key = field.rsplit(".", 1)[-1] + ":"
     assert any(key in line for line in lines[-3:]), (lines[-3:], field)
+
+
+def _hold_arm_clear(world: World, steps: int) -> None:
+    """Step with the arm held still by its own bias torques, the tool far from the fixture."""
+    model, data = world.model, world.data
+    data.qpos[:7] = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]
+    mujoco.mj_forward(model, data)
+    for _ in range(steps):
+        data.ctrl[:7] = data.qfrc_bias[:7]
+        mujoco.mj_step(model, data)
+
+
+def test_only_a_recipe_that_bumps_the_fixture_mounts_it_on_springs() -> None:
+    recipe, _ = _touch_with(PUSH)
+    _, _, static = build_trial_world(recipe, "A", TrialSetup.draw(recipe, 1))
+    assert static.fixture.mount is None and static.model.nu == 7 and static.model.njnt == 7
+    recipe, _ = _touch_with(SHIFT)
+    _, _, sprung = build_trial_world(recipe, "A", TrialSetup.draw(recipe, 1))
+    assert sprung.fixture.mount is not None and sprung.model.nu == 10 and sprung.model.njnt == 10
+
+
+@pytest.mark.parametrize("fixture", ["peg_hole_6mm", "usb_socket", "screw_m4"])
+def test_the_sprung_fixture_rests_exactly_where_the_static_one_stands(fixture: str) -> None:
+    pose = FixturePose((0.45, -0.1, 0.05), 0.3, (0.002, 0.001))  # yawed and tilted
+    tool = {"peg_hole_6mm": "peg_6mm", "usb_socket": "usb_plug", "screw_m4": "screwdriver"}[fixture]
+    static = build_world(tool, fixture, pose, 0.3, 1e-3)
+    sprung = build_world(tool, fixture, pose, 0.3, 1e-3, sprung_mount=True)
+    frame = static.fixture.frame_body
+    mujoco.mj_forward(static.model, static.data)
+    mujoco.mj_forward(sprung.model, sprung.data)
+    xpos = static.data.body(frame).xpos.copy()
+    assert np.array_equal(sprung.data.body(frame).xpos, xpos)
+    np.testing.assert_allclose(sprung.data.body(frame).xmat, static.data.body(frame).xmat, atol=1e-15)
+    _hold_arm_clear(sprung, 1000)  # 1 s: no sag under gravity, no drift, the spring at rest
+    mount = sprung.fixture.mount
+    assert mount is not None and mount.mass_kg > 0.0
+    # the peg block has no moving part: exactly still. The socket's preloaded tabs and the screw's
+    # weight on its tilted slide push on their blocks: 1e-17 to 1e-14 m
+    if fixture == "peg_hole_6mm":
+        assert np.array_equal(mount.displacement(sprung.data), np.zeros(3))
+        assert np.array_equal(sprung.data.body(frame).xpos, xpos)
+    assert np.abs(mount.displacement(sprung.data)).max() < 1e-12
+
+
+def test_the_clamp_holds_its_part_up_to_its_holding_force() -> None:
+    world = build_world(
+        "peg_6mm", "peg_hole_6mm", FixturePose((0.45, -0.1, 0.05)), 0.3, 1e-3, sprung_mount=True
+    )
+    mount = world.fixture.mount
+    assert mount is not None and mount.mass_kg == pytest.approx(2700 * 0.05 * 0.05 * 0.022)  # 0.15 kg
+    frame = world.model.body(world.fixture.frame_body).id
+    world.data.xfrc_applied[frame, :3] = [50.0, 0.0, 0.0]  # a steady sideways load: elastic
+    _hold_arm_clear(world, 300)
+    assert mount.displacement(world.data)[0] == pytest.approx(50.0 / CLAMP_STIFFNESS_N_PER_M, rel=1e-3)
+    world.data.xfrc_applied[frame, :3] = [400.0, 0.0, 0.0]  # above the holding force: it slips
+    for _ in range(20):
+        world.data.ctrl[:7] = world.data.qfrc_bias[:7]
+        mujoco.mj_step(world.model, world.data)
+    clamp = world.model.actuator(f"{world.fixture.frame_body}_clamp_x").id
+    assert world.data.actuator_force[clamp] == pytest.approx(-CLAMP_HOLDING_FORCE_N)
+    assert mount.displacement(world.data)[0] > CLAMP_HOLDING_FORCE_N / CLAMP_STIFFNESS_N_PER_M

@@ -13,7 +13,7 @@ from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, n
 from blendctl.control.poses import axis_angle_matrix, orientation_error, rotation_vector
 from blendctl.control.pqm import N_PQM, PQM_NAMES, pqm_vector
 from blendctl.control.tank import controller_power, tank_power, tank_step, valve
-from blendctl.control.ufic import Reference, UficGains, joint_torques, ufic
+from blendctl.control.ufic import Reference, UficGains, joint_torques, pose_integral_limits, ufic
 
 
 def gains(**overrides: object) -> UficGains:
@@ -234,3 +234,35 @@ def test_valve_26_closes_at_zero() -> None:
     assert valve(0.5) == 1.0 and valve(0.0) == 0.0 and valve(-1e-9) == 0.0
     s = tank_step(0.0005, 1.0, 0.001, None)
     assert s.energy_j < 0.0 and s.valve == 0.0  # (27): rho = 0 gates f'_ctrl from here on
+
+
+def test_pose_integral_limits_hand_computed() -> None:
+    # move-to-pose: K 700 N/m, 50 Nm/rad; tolerance 2 mm (3D) and 0.05 rad: b = K tol / (2 sqrt 3)
+    k = np.array([700.0, 700.0, 700.0, 50.0, 50.0, 50.0])
+    limits = pose_integral_limits(k, 0.002, 0.05)
+    assert limits[:3] == pytest.approx(np.full(3, 700 * 0.002 / (2 * math.sqrt(3))))  # 0.404 N
+    assert limits[3:] == pytest.approx(np.full(3, 50 * 0.05 / (2 * math.sqrt(3))))  # 0.722 Nm
+    # an xy tolerance with its own height bound; an axis without stiffness has no pose to hold
+    split = pose_integral_limits(np.array([300.0, 300.0, 0.0, 5.0, 5.0, 5.0]), 0.001, 0.05, 0.004)
+    assert split[:2] == pytest.approx(np.full(2, 300 * 0.001 / (2 * math.sqrt(2))))
+    assert split[2] == math.inf
+
+
+def test_a_wound_up_pose_integral_keeps_the_pose_within_half_its_tolerance() -> None:
+    # The windup: f_ext pushes the robot for 20 s (a stalled plug, a peg pulled out against
+    # friction), then the tool is free (f_ext = 0) and at rest. The integral stops changing, and
+    # K x~ + K_i integral = 0 sets the offset x~ from the target the BO settles at.
+    k = np.array([700.0, 700.0, 700.0, 50.0, 50.0, 50.0])
+    tol_m, tol_rad = 0.002, 0.05
+    state = make_state(wrench_ext=np.array([6.0, -6.0, 6.0, 1.0, 1.0, -1.0]))
+    ref = Reference(state.position.copy(), DOWN.copy(), np.zeros(6), np.zeros(6), np.zeros(6))
+    bounded = gains(stiffness=k, axis_limits=pose_integral_limits(k, tol_m, tol_rad))
+    integral, unbounded = np.zeros(6), np.zeros(6)
+    for _ in range(20000):
+        integral = ufic(state, ref, bounded, integral, 0.001).force_integral
+    unbounded = ufic(state, ref, gains(stiffness=k), unbounded, 20.0).force_integral
+    offset = 0.5 * integral / k  # x~ = K_i integral / K (sign aside), K_i = 0.5
+    assert math.hypot(*offset[:3]) == pytest.approx(tol_m / 2)  # saturated on every axis: exactly half
+    assert math.hypot(*offset[3:]) == pytest.approx(tol_rad / 2)
+    # without the bound, only the 20 N integral_limit: 20 N / 700 N/m = 29 mm per axis
+    assert math.hypot(*(0.5 * unbounded[:3] / k[:3])) > 10 * tol_m

@@ -58,7 +58,11 @@ def _empty_tank(d: dict[str, Any]) -> None:
 
 
 def _force_limit(d: dict[str, Any]) -> None:
-    d["simulation"]["max_contact_force_n"] = 0.3  # below the 1 N that marks contact
+    # the baseline's contact threshold 3 mm below the plate: establish contact keeps pressing, and
+    # the press's net force on the plate stays above a 0.3 N limit for longer than 20 ms (the
+    # landing spike alone, tens of N for a few ms, is no damage)
+    d["bos"][1]["termination"]["baseline"]["value_m"] = -0.003
+    d["simulation"]["max_contact_force_n"] = 0.3
 
 
 CASES = [
@@ -66,7 +70,7 @@ CASES = [
     ("premature", "peg-lt", _early_threshold, "baseline", "premature_transition"),
     ("early_last", "touch", _early_last_threshold, "baseline", "process_not_complete"),
     ("tank", "touch", _empty_tank, "oracle", "tank_empty"),
-    ("fault", "touch", _force_limit, "oracle", "controller_fault"),
+    ("damage", "touch", _force_limit, "baseline", "damage"),
 ]
 
 

@@ -7,11 +7,12 @@ ended with the tool nowhere near the socket or hole pass unjudged.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from blendctl.executor import build_trial_world
 from blendctl.recipe import load_recipe, recipes_dir
-from blendctl.referee import PREMATURE_GRACE_S, Referee, RunEnded
+from blendctl.referee import DAMAGE_HOLD_S, PREMATURE_GRACE_S, Referee, RunEnded
 from blendctl.sim.truth import GroundTruth
 from blendctl.trial import TrialSetup
 
@@ -43,3 +44,35 @@ def test_a_search_ended_with_the_tool_in_the_air_is_premature(variant: str) -> N
     with pytest.raises(RunEnded) as ended:
         referee.check(1.0 + 2 * PREMATURE_GRACE_S)
     assert (ended.value.success, ended.value.reason) == (False, "premature_transition")
+
+
+def _hold_force(
+    referee: Referee, truth: GroundTruth, force_n: tuple[float, float, float], ms: int, t0: float
+) -> None:
+    for k in range(ms):
+        truth.fixture_force_n = np.array(force_n)
+        referee.check(t0 + k * 1e-3)
+
+
+def test_damage_is_a_net_force_above_the_limit_held_for_its_time() -> None:
+    truth, bos = _truth("peg-lt")  # the robot far above the hole: nothing else to judge
+    referee = Referee(truth, bos, max_contact_force_n=150.0)
+    # a 20-step spike (19 ms above the limit) is a solver transient, not a load the part carries
+    _hold_force(referee, truth, (120.0, 0.0, 100.0), 20, 1.0)  # |F| = 156 N
+    _hold_force(referee, truth, (0.0, 0.0, 0.0), 1, 1.02)  # below again: the clock restarts
+    # a squeeze from several sides sums to kilonewtons of normal force with no net load
+    truth.normal_force_n = 3000.0
+    _hold_force(referee, truth, (3.0, -2.0, 1.0), 100, 1.1)
+    with pytest.raises(RunEnded) as ended:
+        _hold_force(referee, truth, (0.0, 160.0, 0.0), 21, 2.0)  # 20 ms held
+    assert (ended.value.success, ended.value.completed, ended.value.reason) == (False, False, "damage")
+    assert "150 N limit for 20 ms from 2.000 s (peak 160 N)" in ended.value.detail
+    assert DAMAGE_HOLD_S == 0.02
+
+
+def test_damage_stays_the_reason_after_an_earlier_recovered_failure() -> None:
+    truth, bos = _truth("peg-lt")
+    referee = Referee(truth, bos, max_contact_force_n=150.0, lenient=True)
+    referee.bo_failed("no_progress", "BO 3 (insert) went less than 2 mm down")
+    end = referee.ended(RunEnded(False, "damage", "net force on the part above the limit"))
+    assert (end.reason, end.completed) == ("damage", False)
