@@ -18,15 +18,20 @@ from typer.testing import CliRunner
 
 from blendctl import recipe as rc
 from blendctl.cli import app
+from blendctl.dynamics import PandaDynamics
 from blendctl.errors import RecipeError
 from blendctl.executor import TrialSetup, build_trial_world, run_trial
+from blendctl.experiments import scenarios
 from blendctl.experiments.plot import _mark_events, plot_run
 from blendctl.recipe import load_recipe, parse_recipe, recipes_dir
+from blendctl.referee import Referee
 from blendctl.runlog import read_run
 from blendctl.sim.disturbances import Disturber, DrawnShift, draw_disturbances
 from blendctl.sim.fixtures.base import FixturePose
 from blendctl.sim.fixtures.mount import CLAMP_HOLDING_FORCE_N, CLAMP_STIFFNESS_N_PER_M
+from blendctl.sim.robot import panda_urdf_with_tool
 from blendctl.sim.scene import World, build_world
+from blendctl.sim.tools import TOOLS
 from blendctl.sim.truth import GroundTruth
 from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
@@ -344,3 +349,60 @@ def test_the_clamp_holds_its_part_up_to_its_holding_force() -> None:
     clamp = world.model.actuator(f"{world.fixture.frame_body}_clamp_x").id
     assert world.data.actuator_force[clamp] == pytest.approx(-CLAMP_HOLDING_FORCE_N)
     assert mount.displacement(world.data)[0] > CLAMP_HOLDING_FORCE_N / CLAMP_STIFFNESS_N_PER_M
+
+
+@pytest.mark.slow
+def test_a_2mm_bump_with_the_peg_engaged_drags_it_within_what_the_springs_explain(
+    tmp_path: Path,
+) -> None:
+    # peg-lt at training position T1, oracle, seed 1, the shift-insert-2mm scenario: the bump comes
+    # 0.1-0.4 s into the insert, the peg a few mm deep in the bore (15 um clearance).
+    path = recipes_dir() / "peg-lt.yaml"
+    recipe, text = rc.apply_overrides(
+        path.read_text(encoding="utf-8"), list(scenarios.overrides("shift-insert-2mm")), path.name
+    )
+    truth_box: list[GroundTruth] = []
+
+    def factory(port: GroundTruth) -> OraclePolicy:
+        truth_box.append(port)
+        return OraclePolicy(port)
+
+    log = tmp_path / "bump.mcap"
+    forces: list[float] = []
+    real_check = Referee.check
+
+    def check(self: Referee, t_s: float) -> None:
+        f = truth_box[0].fixture_force_n
+        forces.append(float(np.linalg.norm(f)))
+        real_check(self, t_s)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(Referee, "check", check)
+        result = run_trial(recipe, text, "T1", Method.ORACLE, 1, log, policy_factory=factory, foxglove=False)
+    run = read_run(log)
+    start = next(e for e in run.events if e["kind"] == EventKind.DISTURBANCE)
+    end = next(e for e in run.events if e["kind"] == EventKind.DISTURBANCE_END)
+    k0 = round(start["t_s"] / 1e-3)
+    peak = max(forces[k0 : k0 + 300])  # the 0.3 s from the bump's start
+    # What explains it: the hole drags the peg, and the arm resists with the insert's impedance
+    # (K 200 N/m sideways, critically damped on the arm's own inertia) and its inertia, while the
+    # part carries the insert's 8 N press. With the set-point's smoothstep over T = 50 ms
+    # (d = 2 mm: v_max = 1.5 d / T = 0.06 m/s, a_max = 6 d / T^2 = 4.8 m/s^2) and Lambda the largest
+    # eigenvalue of the arm's horizontal Cartesian inertia at the bump:
+    #   |F| <= K d + 2 sqrt(Lambda K) v_max + Lambda a_max + f_press
+    # and never more than the clamp can push: sqrt(2) x 250 N + m a.
+    dyn = PandaDynamics(panda_urdf_with_tool(TOOLS[recipe.tool]))
+    q = run.fields["q"][k0].astype(float)
+    _, minv, _, _, jac, _, _ = dyn.compute(q, np.zeros(7))
+    lam_xyz = np.linalg.inv(jac[:3] @ minv @ jac[:3].T)
+    lam = float(np.linalg.eigvalsh(lam_xyz[:2, :2]).max())  # the bump is horizontal
+    d, duration = 0.002, 0.05
+    k_arm, f_press = 200.0, 8.0
+    bound = k_arm * d + 2 * (lam * k_arm) ** 0.5 * 1.5 * d / duration + lam * 6 * d / duration**2 + f_press
+    assert 0.5 < lam < 15.0  # kg: a Panda's tip
+    assert peak <= bound, (peak, bound, lam)
+    assert peak <= 2**0.5 * CLAMP_HOLDING_FORCE_N
+    # the peg was dragged with the hole and went on to full depth; the part sits 2 mm over
+    moved = np.subtract(end["true_feature_m"], [float(v) for v in run.metadata["true_feature_m"].split(",")])
+    assert np.hypot(*moved[:2]) == pytest.approx(d, abs=3e-4)
+    assert result.success, result.detail
