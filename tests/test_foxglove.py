@@ -161,8 +161,11 @@ def test_the_true_fixture_frame_moves_with_the_shift_and_the_believed_one_stays(
     for frames in (first, last):
         assert frames[FIXTURE_TRUE_FRAME][0] == frames[FIXTURE_BELIEVED_FRAME][0] == WORLD_FRAME
     moved = last[FIXTURE_TRUE_FRAME][1].translation - first[FIXTURE_TRUE_FRAME][1].translation
-    np.testing.assert_allclose(moved, [0.002, 0.0, 0.0], atol=1e-12)
-    np.testing.assert_allclose(last[FIXTURE_TRUE_FRAME][1].translation, end["true_feature_m"], atol=1e-12)
+    # the bumped part follows its clamp's set-point on a spring (sim/fixtures/mount.py): it has
+    # settled 2 mm over by the run's end, and was on its way there when the set-point arrived
+    np.testing.assert_allclose(moved, [0.002, 0.0, 0.0], atol=1e-5)
+    on_the_way = np.asarray(end["true_feature_m"]) - first[FIXTURE_TRUE_FRAME][1].translation
+    assert 0.0015 < on_the_way[0] <= moved[0] + 1e-9
     believed = [float(v) for v in run.metadata["goal_position_m"].split(",")]
     for frames in (first, last):
         np.testing.assert_allclose(frames[FIXTURE_BELIEVED_FRAME][1].translation, believed, atol=1e-12)
