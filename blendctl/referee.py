@@ -26,9 +26,8 @@ DAMAGE_HOLD_S = 0.02
 A load breaks a part when the part carries it, not when the contact solver meets a one-step
 overlap: with the contacts' solref time constant of 4 ms (:data:`~blendctl.sim.scene.CONTACT_SOLREF`)
 a penetration transient decays within five time constants, 20 ms, so a force still above the
-limit after 20 ms (21 control steps at 1 kHz) is a load the part bears. It is also the order of
-the windows a robot filters its own collision detection over, and short beside the 0.1-0.3 s of
-the pushes and the 50 ms of a bump, so a real overload is never missed.
+limit after 20 ms (21 control steps at 1 kHz) is a load the part bears. It is short beside the
+0.1-0.3 s of the pushes and the 50 ms of a bump, so a sustained overload is not missed.
 """
 
 

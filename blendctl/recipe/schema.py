@@ -537,8 +537,10 @@ def _check_range(v: Range, what: str, allow_negative: bool = False) -> Range:
 class FixtureShift(_Strict):
     """The fixture is bumped: it moves horizontally by a drawn distance during a BO, and stays there.
 
-    The move takes ``duration_s`` (a bumped part slides, it does not jump); the believed pose
-    does not change, so the controller learns of it only through what the robot senses.
+    The fixture is then clamped on a sprung planar mount (``blendctl/sim/fixtures/mount.py``), and
+    the bump moves the clamp's set-point over ``duration_s``: the part follows on the spring with
+    its mass, and lags where the tool holds it back. The believed pose does not change, so the
+    controller learns of it only through what the robot senses.
     """
 
     kind: Literal["fixture_shift"] = Field(description="Disturbance kind; picks this model.")
@@ -551,7 +553,7 @@ class FixtureShift(_Strict):
     direction_rad: Range = Field(
         (-math.pi, math.pi), description="Direction of the move about base z (0: base x), drawn [rad]."
     )
-    duration_s: float = Field(0.05, gt=0, description="Time the move takes [s].")
+    duration_s: float = Field(0.05, gt=0, description="Time the clamp's set-point takes to move [s].")
 
     @field_validator("during", mode="before", json_schema_input_type=str | Labels)
     @classmethod
