@@ -650,8 +650,10 @@ _WHY_TURN = "an angle about base z; one turn either way covers every direction"
 class FixtureShift(_Strict):
     """The fixture is bumped: it moves horizontally by a drawn distance during a BO, and stays there.
 
-    The move takes ``duration_s`` (a bumped part slides, it does not jump); the believed pose
-    does not change, so the controller learns of it only through what the robot senses.
+    The fixture is then clamped on a sprung planar mount (``blendctl/sim/fixtures/mount.py``), and
+    the bump moves the clamp's set-point over ``duration_s``: the part follows on the spring with
+    its mass, and lags where the tool holds it back. The believed pose does not change, so the
+    controller learns of it only through what the robot senses.
     """
 
     kind: Literal["fixture_shift"] = Field(description="Disturbance kind; picks this model.")
@@ -672,7 +674,7 @@ class FixtureShift(_Strict):
         description="Direction of the move about base z (0: base x), drawn [rad]; within [-2 pi, 2 pi].",
     )
     duration_s: float = Field(
-        0.05, gt=0, le=MAX_SHIFT_S, description="Time the move takes [s], at most 1 s (MAX_SHIFT_S)."
+        0.05, gt=0, le=MAX_SHIFT_S, description="Time the clamp's set-point takes to move [s], at most 1 s (MAX_SHIFT_S)."
     )
 
     @field_validator("during", mode="before", json_schema_input_type=str | Labels)
@@ -803,7 +805,13 @@ class Simulation(_Strict):
         "(default: Table I's BO1).",
     )
     max_contact_force_n: float = Field(
-        150.0, gt=0, description="The run stops as a controller fault above this true contact force [N]."
+        150.0,
+        gt=0,
+        description="The part's damage limit [N]: the true net force the tool exerts on the fixture "
+        "(its contacts' forces summed as vectors), held above it for 20 ms, ends the run as `damage` "
+        "(strict; no recovery undoes it). The default 150 N is the recipes' force limit from before the "
+        "damage verdict, kept unchanged (chosen before any run, never tuned); it stands for a part whose "
+        "datasheet gives no rated load, and a real part's rated load belongs here.",
     )
     disturbances: list[Disturbance] = Field(
         default_factory=list,
