@@ -423,7 +423,7 @@ def run(
     model_dir = models or models_dir()
     remedy = (
         f"{' (--models)' if models else ' (the shipped models)'}; record, label and train them "
-        f"(README: tactile memory), or choose --switch {Method.ORACLE} or {Method.BASELINE}"
+        f"(docs/tactile-memory.md), or choose --switch {Method.ORACLE} or {Method.BASELINE}"
     )
     with _handled():
         method = resolve_method(recipe, None if switch is None else Method(switch), model_dir, remedy).value

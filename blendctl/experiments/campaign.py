@@ -196,7 +196,7 @@ def plan(spec: CampaignSpec) -> list[RunTask]:
     from blendctl.switching.resolve import resolve_method
 
     learned = Method.LEARNED
-    remedy = f" for --methods {learned}; train them (README: tactile memory) or leave {learned} out"
+    remedy = f" for --methods {learned}; train them (docs/tactile-memory.md) or leave {learned} out"
 
     models = Path(spec.models_dir) if spec.models_dir else rc.models_dir()
     meta = {"overrides": json.dumps(list(spec.overrides))}

@@ -674,7 +674,10 @@ class FixtureShift(_Strict):
         description="Direction of the move about base z (0: base x), drawn [rad]; within [-2 pi, 2 pi].",
     )
     duration_s: float = Field(
-        0.05, gt=0, le=MAX_SHIFT_S, description="Time the clamp's set-point takes to move [s], at most 1 s (MAX_SHIFT_S)."
+        0.05,
+        gt=0,
+        le=MAX_SHIFT_S,
+        description="Time the clamp's set-point takes to move [s], at most 1 s (MAX_SHIFT_S).",
     )
 
     @field_validator("during", mode="before", json_schema_input_type=str | Labels)

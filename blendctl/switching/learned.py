@@ -84,7 +84,7 @@ class LearnedPolicy(SwitchingPolicy):
         if missing:
             raise ModelError(
                 f"{recipe.name}: no trained model {', '.join(missing)} in {models_dir}; "
-                "record, label and train them (README: tactile memory), or choose --switch oracle/baseline"
+                "record, label and train them (docs/tactile-memory.md), or choose --switch oracle/baseline"
             )
         cache: dict[str, Detector] = {}
         detectors: dict[int, Detector] = {}
