@@ -7,7 +7,7 @@ Runs each seed of ``PROCESS`` at ``POSITION`` in a disturbance scenario
 (:mod:`blendctl.experiments.scenarios`, default ``shift-insert-2mm``) and prints, per run, the
 peaks inside the window from the shift's start to ``window_s`` after it: the true net force the
 tool exerts on the fixture (the tool-fixture contacts' forces summed as vectors), the sum of
-those contacts' normal-force magnitudes (the force verdict before issue 27), the sensed f_ext
+those contacts' normal-force magnitudes (the force verdict before the damage verdict), the sensed f_ext
 (the observer's estimate the controller sees, its force part) and, for a sprung mount, the
 fixture's largest lag behind the clamp's set-point; then the outcome. It reads the world's
 truth through the oracle's port (the policy is wrapped, never changed), so it measures the

@@ -5,8 +5,8 @@ it declares) that ``scripts/scenarios.sh`` hands to ``blendctl campaign`` and
 ``scripts/bench_loop.py --scenario`` to its trials. The timings were chosen at the training
 positions only (oracle, T1 and T3, seed 102): the shortest search lasted 0.5 s and the shortest
 plug/insert/screw 0.88 s, so a start drawn 0.1-0.4 s after the BO begins falls inside it. The
-push magnitudes and lengths are the disturbance issue's (10-30 N for 0.1-0.3 s), in a horizontal
-direction drawn over the whole circle.
+push magnitudes and lengths (10-30 N for 0.1-0.3 s) were set when the scenarios were specified,
+not tuned on any run, in a horizontal direction drawn over the whole circle.
 
 ``python -m blendctl.experiments.scenarios NAME`` prints a scenario's overrides, one a line.
 """

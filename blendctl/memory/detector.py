@@ -32,7 +32,7 @@ transform, a few dozen small tensor operations, ran in the loop's own thread ins
 of the loop's time at every detector tick.) ONNX Runtime is about 28 % faster, with outputs
 within 1.2e-7 of torch's, but it would add a dependency; not taken (weighed below).
 
-Issue 16, re-measured on a loaded machine (load average ~4 on the 2 cores, so every absolute
+Re-measured on a loaded machine (load average ~4 on the 2 cores, so every absolute
 value is ~2.5x the table above; read the ratios), the LSTM call alone on real usb features,
 interleaved, median of 300, 1 thread; ONNX Runtime 1.32 in a throwaway venv, not a dependency:
 

@@ -3,8 +3,8 @@
 Both are physical. A fixture shift displaces the set-point of the clamp that holds the fixture on
 its sprung planar mount (:mod:`blendctl.sim.fixtures.mount`): the part follows through a stiff,
 damped spring whose force is limited to the clamp's holding force, so the contact solver sees a
-part with a mass and a velocity, and the ground truth is read where the part truly is. (Before
-issue 27 the fixture's pose was rewritten each step, 40 um a step for a 2 mm bump in 50 ms
+part with a mass and a velocity, and the ground truth is read where the part truly is. (Before the
+sprung mount, the fixture's pose was rewritten each step, 40 um a step for a 2 mm bump in 50 ms
 against 15 um of clearance: the solver met penetration, not a moving part; docs/bump-model.md
 compares the two.) A push is a force applied to the tool's tip body through ``xfrc_applied``.
 The believed pose never changes: the controller learns of either only through what the robot
