@@ -27,8 +27,10 @@ from blendctl.experiments.campaign import CampaignSpec, plan, run_campaign
 from blendctl.experiments.report import build_report, collect, wilson
 from blendctl.runlog import read_run
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 OVERRIDES = ("simulation.randomisation.fixture_height_m=0.01", "bos.1.timeout_s=1.6")
-SPEC = CampaignSpec(
+SMALL_CAMPAIGN = CampaignSpec(
     variants=("touch",),
     positions=("A", "B"),
     methods=("learned", "baseline", "oracle"),
@@ -241,7 +243,7 @@ def test_dask_backend_gives_the_local_pools_counts(reference: Path, tmp_path: Pa
     pytest.importorskip(
         "distributed", reason="the cluster extra is not installed (pip install -e '.[cluster]')"
     )
-    state = run_campaign(SPEC, tmp_path / "dask", workers=2, backend="dask")
+    state = run_campaign(SMALL_CAMPAIGN, tmp_path / "dask", workers=2, backend="dask")
     assert (state.done, state.total, state.errors) == (N_RUNS, N_RUNS, [])
     assert _outcomes(tmp_path / "dask") == _outcomes(reference)
 
@@ -269,9 +271,9 @@ def test_campaign_refuses_bad_specs_and_a_folder_of_other_overrides(reference: P
     from blendctl.recipe import models_dir
 
     with pytest.raises(BlendctlError, match="--models"):  # learned runs of other models must not mix either
-        run_campaign(replace(SPEC, models_dir=str(models_dir())), copy, workers=1)
+        run_campaign(replace(SMALL_CAMPAIGN, models_dir=str(models_dir())), copy, workers=1)
     with pytest.raises(BlendctlError, match="unknown 'slurm'"):
-        run_campaign(SPEC, copy, workers=1, backend="slurm")
+        run_campaign(SMALL_CAMPAIGN, copy, workers=1, backend="slurm")
 
 
 def test_campaign_cli_says_what_is_wrong(tmp_path: Path) -> None:

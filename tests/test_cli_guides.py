@@ -114,6 +114,7 @@ def test_validate_set_applies_overrides_and_names_a_bad_key() -> None:
         assert bad.stderr.startswith("error: ") and "Traceback" not in bad.output
 
 
+@pytest.mark.slow
 def test_run_set_is_campaigns_code_path_and_is_written_into_the_log(tmp_path: Path) -> None:
     bad = NARROW.invoke(app, ["run", "touch", "--set", "bos.0.nosuch=1", "--log-dir", str(tmp_path / "x")])
     assert bad.exit_code == 2 and "bos.0.nosuch" in bad.stderr
@@ -131,6 +132,7 @@ def test_run_set_is_campaigns_code_path_and_is_written_into_the_log(tmp_path: Pa
 # --- log names, next steps, --log -------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_run_names_its_log_predictably_prints_the_next_commands_and_keeps_an_earlier_log(
     tmp_path: Path,
 ) -> None:
@@ -151,6 +153,7 @@ def test_run_names_its_log_predictably_prints_the_next_commands_and_keeps_an_ear
     assert read_run(log).metadata["seed"] == "1" and log.stat().st_mtime >= kept[0].stat().st_mtime
 
 
+@pytest.mark.slow
 def test_log_names_the_file_of_a_single_trial(tmp_path: Path) -> None:
     target = tmp_path / "mine" / "first.mcap"
     result = NARROW.invoke(app, ["run", "touch", *SHORT, "--log", str(target)])
@@ -172,6 +175,7 @@ def test_log_names_the_file_of_a_single_trial(tmp_path: Path) -> None:
 # --- the first-run notice ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_first_run_notice_while_the_kernels_compile(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     empty = tmp_path / "no-models"
     empty.mkdir()  # learned switching without models: exit 2 right after the kernels' import

@@ -109,6 +109,7 @@ def test_a_fixture_shift_moves_the_true_fixture_and_not_the_believed_one() -> No
     assert believed.position_m == recipe.positions.A.xyz_m  # the controller's belief is the recipe's
 
 
+@pytest.mark.slow
 def test_the_run_log_records_the_shift_and_the_true_pose_after_it(tmp_path: Path) -> None:
     recipe, text = _touch_with(SHIFT)
     log = tmp_path / "shift.mcap"
@@ -128,6 +129,7 @@ def test_the_run_log_records_the_shift_and_the_true_pose_after_it(tmp_path: Path
     assert result.reason in ("success", "process_not_complete")  # the plate is flat: touch still works
 
 
+@pytest.mark.slow
 def test_a_push_is_applied_as_drawn_and_the_f_ext_estimate_sees_it(tmp_path: Path) -> None:
     recipe, text = _touch_with(PUSH)
     log = tmp_path / "push.mcap"
@@ -143,6 +145,7 @@ def test_a_push_is_applied_as_drawn_and_the_f_ext_estimate_sees_it(tmp_path: Pat
     assert seen == pytest.approx(20.0, abs=2.0)  # the force acts on the robot along +x
 
 
+@pytest.mark.slow
 def test_every_method_meets_the_same_disturbances_for_a_seed(tmp_path: Path) -> None:
     recipe, text = _touch_with(SHIFT, PUSH)
     drawn = {}
@@ -182,6 +185,7 @@ def _peg_with_recovery() -> tuple[rc.Recipe, str]:
     return _recipe(data)
 
 
+@pytest.mark.slow
 def test_a_run_made_to_miss_is_recovered_and_completes(tmp_path: Path) -> None:
     recipe, text = _peg_with_recovery()
     log = tmp_path / "miss.mcap"
@@ -207,6 +211,7 @@ def test_a_run_made_to_miss_is_recovered_and_completes(tmp_path: Path) -> None:
     assert "recovery (back to an earlier BO)" in labels
 
 
+@pytest.mark.slow
 def test_recoveries_used_up_end_the_run_with_a_clear_reason(tmp_path: Path) -> None:
     recipe, text = _peg_with_recovery()
     log = tmp_path / "always.mcap"
@@ -219,6 +224,7 @@ def test_recoveries_used_up_end_the_run_with_a_clear_reason(tmp_path: Path) -> N
     assert "2 recoveries to move_to_pose used up" in result.detail
 
 
+@pytest.mark.slow
 def test_recovery_off_keeps_the_strict_run(tmp_path: Path) -> None:
     """Off (the default), the same miss ends the run at the premature transition, as in the paper."""
     recipe = load_recipe(recipes_dir() / "peg-lt.yaml")

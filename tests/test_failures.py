@@ -17,6 +17,8 @@ from blendctl.executor import TrialSetup
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 CLI = [sys.executable, "-m", "blendctl.cli"]
 
 

@@ -43,7 +43,7 @@ INSERTION_MAX_N = 35.0
 """USB 2.0 sec. 6.7, Table 6-7: insertion force of a Series A/B connector at most [N]."""
 EXTRACTION_MIN_N = 10.0
 """USB 2.0 sec. 6.7, Table 6-7: extraction force at least [N]."""
-SPEC_RATE_M_S = 0.0002
+USB_TEST_RATE_M_S = 0.0002
 """Table 6-7 measures both at no more than 12.5 mm/min; 0.2 mm/s is 12 mm/min [m/s]."""
 RETENTION_LO, RETENTION_HI = load_recipe(recipes_dir() / "usb.yaml").simulation.randomisation.retention_scale
 SCALES = (RETENTION_LO, 1.0, RETENTION_HI)
@@ -179,8 +179,8 @@ def in_and_out() -> tuple[np.ndarray, int]:
         (heights [m], number of steps going in).
     """
     bottom = -(FULL_DEPTH_M + 0.0005)
-    down = np.concatenate((stroke(0.0003, -0.003), stroke(-0.003, bottom, SPEC_RATE_M_S)))
-    up = np.concatenate((stroke(bottom, -0.0095, SPEC_RATE_M_S), stroke(-0.0095, 0.0015)))
+    down = np.concatenate((stroke(0.0003, -0.003), stroke(-0.003, bottom, USB_TEST_RATE_M_S)))
+    up = np.concatenate((stroke(bottom, -0.0095, USB_TEST_RATE_M_S), stroke(-0.0095, 0.0015)))
     return np.concatenate((down, up)), len(down)
 
 

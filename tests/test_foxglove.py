@@ -137,6 +137,7 @@ def _in_world(frames: dict[str, tuple[str, pin.SE3]], frame: str) -> pin.SE3:
     return placement
 
 
+@pytest.mark.slow
 def test_every_topic_decodes_with_the_standard_decoders_at_50_hz(logged: dict[str, Any]) -> None:
     run, messages = logged["run"], logged["messages"]
     for topic, schema in TOPICS.items():
@@ -151,6 +152,7 @@ def test_every_topic_decodes_with_the_standard_decoders_at_50_hz(logged: dict[st
     assert len(messages["/log"]) == len(run.events)
 
 
+@pytest.mark.slow
 def test_joint_states_name_the_panda_joints_and_carry_the_logged_q(logged: dict[str, Any]) -> None:
     run = logged["run"]
     for t_ns, msg in logged["messages"]["/joint_states"][::25]:
@@ -161,6 +163,7 @@ def test_joint_states_name_the_panda_joints_and_carry_the_logged_q(logged: dict[
         np.testing.assert_allclose(msg.effort, run.fields["tau"][k], rtol=1e-6, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_tf_chain_to_the_tool_tip_is_pinocchios_forward_kinematics(logged: dict[str, Any]) -> None:
     urdf = logged["attachments"][URDF_ATTACHMENT].data.decode()
     model = pin.buildModelFromXML(urdf)  # the attachment parses: the robot pinocchio loads
@@ -180,6 +183,7 @@ def test_the_tf_chain_to_the_tool_tip_is_pinocchios_forward_kinematics(logged: d
         np.testing.assert_allclose(via_tf.rotation, fk.rotation, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_the_true_fixture_frame_moves_with_the_shift_and_the_believed_one_stays(
     logged: dict[str, Any],
 ) -> None:
@@ -200,6 +204,7 @@ def test_the_true_fixture_frame_moves_with_the_shift_and_the_believed_one_stays(
         np.testing.assert_allclose(frames[FIXTURE_BELIEVED_FRAME][1].translation, believed, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_scene_draws_the_fixture_and_the_tool_locked_to_logged_frames(logged: dict[str, Any]) -> None:
     ((_, scene),) = logged["messages"]["/scene"]
     frames = set(_transforms(logged["messages"]["/tf"][0][1])) | {WORLD_FRAME}
@@ -213,6 +218,7 @@ def test_the_scene_draws_the_fixture_and_the_tool_locked_to_logged_frames(logged
     assert entities["fixture_believed"].cubes[0].color.a < entities["fixture"].cubes[0].color.a
 
 
+@pytest.mark.slow
 def test_pqms_and_detector_have_named_fields_equal_to_the_step_record(logged: dict[str, Any]) -> None:
     run = logged["run"]
     t_ns, pqm = logged["messages"]["/pqm"][10]
@@ -222,6 +228,7 @@ def test_pqms_and_detector_have_named_fields_equal_to_the_step_record(logged: di
     assert {"y_hat", "moving_average", "threshold"} <= set(dir(det))
 
 
+@pytest.mark.slow
 def test_blend_carries_the_weights_the_bo_and_the_tank_of_the_step_record(logged: dict[str, Any]) -> None:
     run = logged["run"]
     n_bos = run.fields["weights"].shape[1]
@@ -238,11 +245,13 @@ def test_blend_carries_the_weights_the_bo_and_the_tank_of_the_step_record(logged
     assert actives == set(range(n_bos + 1))  # every BO, then the post-roll hold
 
 
+@pytest.mark.slow
 def test_the_robot_description_topic_is_the_attachment(logged: dict[str, Any]) -> None:
     ((_, desc),) = logged["messages"]["/robot_description"]
     assert desc.data == logged["attachments"][URDF_ATTACHMENT].data.decode()
 
 
+@pytest.mark.slow
 def test_the_step_schema_names_its_layout(logged: dict[str, Any]) -> None:
     with open(logged["path"], "rb") as fh:
         summary = make_reader(fh).get_summary()
@@ -269,6 +278,7 @@ CDR_MSGDEFS = {
 }
 
 
+@pytest.mark.slow
 def test_every_cdr_message_of_the_log_is_what_the_ros2_serializer_writes(logged: dict[str, Any]) -> None:
     # the fixed-layout messages of a real run, byte for byte, re-encoded from their decoded fields
     assert set(CDR_MSGDEFS) == set(TOPICS) - {"/scene", "/log"}
@@ -380,6 +390,7 @@ def test_the_committed_layouts_are_the_generated_ones_one_per_shipped_process() 
         assert paths == [f"/blend.weights[{i}]" for i in range(len(recipe.bos))], name  # one line per BO
 
 
+@pytest.mark.slow
 def test_the_touch_layout_reads_topics_and_fields_the_log_has(logged: dict[str, Any]) -> None:
     layout = json.loads((REPO / "docs" / "foxglove" / "touch.json").read_text(encoding="utf-8"))
     panels, paths = layout["configById"], _layout_paths(layout)
@@ -427,6 +438,7 @@ def _stl_bounds(path: Path) -> np.ndarray:
     return np.stack([vertices.min(axis=0), vertices.max(axis=0)])
 
 
+@pytest.mark.slow
 def test_every_mesh_the_arm_needs_is_inside_the_log(logged: dict[str, Any]) -> None:
     # Foxglove's view of it: the URDF attachment names the links and their meshes (never a file of
     # this machine), /scene holds each link's meshes as glTF binary in the link's /tf frame
@@ -515,6 +527,7 @@ def _strings_of_the_file(path: Path) -> bytes:
     return b"\n".join(parts)
 
 
+@pytest.mark.slow
 def test_no_string_of_the_log_names_a_path_of_the_machine_that_wrote_it(logged: dict[str, Any]) -> None:
     content = _strings_of_the_file(logged["path"])
     assert b"recipe_yaml=" in content and b"panda_link0" in content  # the metadata and the URDF are read
@@ -523,6 +536,7 @@ def test_no_string_of_the_log_names_a_path_of_the_machine_that_wrote_it(logged: 
         assert needle.encode() not in content, needle
 
 
+@pytest.mark.slow
 def test_the_log_topic_carries_every_event_at_its_log_time(logged: dict[str, Any]) -> None:
     run, logs = logged["run"], logged["messages"]["/log"]
     origin = run.log_time_origin_ns
@@ -538,6 +552,7 @@ def test_the_log_topic_carries_every_event_at_its_log_time(logged: dict[str, Any
     assert levels["bo_start"] == levels["success"] == "INFO" and levels["true_end"] == "DEBUG"
 
 
+@pytest.mark.slow
 def test_log_time_is_the_wall_clock_start_plus_the_simulated_time(logged: dict[str, Any]) -> None:
     run = logged["run"]
     origin = run.log_time_origin_ns

@@ -44,6 +44,8 @@ from blendctl.recipe import Recipe
 from blendctl.runlog import read_run
 from blendctl.vocabulary import Method
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 GOLDEN = Path(__file__).parent / "golden" / "runs.json"
 REGEN = os.environ.get("BLENDCTL_REGEN_GOLDEN") == "1"
 

@@ -71,6 +71,7 @@ def labelled(logs: dict[str, Path]) -> dict[str, RunLabels]:
     return {name: label_run(read_run(path)) for name, path in logs.items()}
 
 
+@pytest.mark.slow
 def test_every_label_within_50_ms_of_the_true_end(labelled: dict[str, RunLabels]) -> None:
     kinds = {b.kind for lab in labelled.values() for b in lab.bos}
     assert kinds == {"establish_contact", "find_socket", "plug", "find_hole", "insert", "screw"}
@@ -86,6 +87,7 @@ def test_every_label_within_50_ms_of_the_true_end(labelled: dict[str, RunLabels]
     assert all(b.method == "change_point" for b in labelled["usb"].bos)
 
 
+@pytest.mark.slow
 def test_labels_do_not_depend_on_the_truth(logs: dict[str, Path], labelled: dict[str, RunLabels]) -> None:
     """Garbage in the true ends and the simulator's contact wrench leaves every label as it was."""
     run = read_run(logs["usb"])
@@ -106,6 +108,7 @@ def test_labels_do_not_depend_on_the_truth(logs: dict[str, Path], labelled: dict
     assert all(b.true_end_s is None and b.error_s is None for b in blind.bos)
 
 
+@pytest.mark.slow
 def test_labels_file_round_trip_beside_an_untouched_log(logs: dict[str, Path], tmp_path: Path) -> None:
     log = tmp_path / "run.mcap"
     log.write_bytes(logs["screw-small"].read_bytes())
@@ -146,6 +149,7 @@ def _truncated_log(src: Path, path: Path) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_label_run_refuses_unlabellable_logs(logs: dict[str, Path], tmp_path: Path) -> None:
     with pytest.raises(LogError, match="no BO events"):
         label_run(read_run(_no_events_log(tmp_path / "none.mcap")))
@@ -162,6 +166,7 @@ def test_label_run_refuses_unlabellable_logs(logs: dict[str, Path], tmp_path: Pa
         label_run(only_move)
 
 
+@pytest.mark.slow
 def test_cli_labels_a_folder_and_summarises(logs: dict[str, Path]) -> None:
     folder = next(iter(logs.values())).parent
     result = CliRunner().invoke(app, ["label", str(folder)], env={"COLUMNS": "120"})
@@ -172,6 +177,7 @@ def test_cli_labels_a_folder_and_summarises(logs: dict[str, Path]) -> None:
     assert "labels against the true ends, 3 logs" in result.output
 
 
+@pytest.mark.slow
 def test_cli_bad_logs_exit_2_without_traceback(logs: dict[str, Path], tmp_path: Path) -> None:
     bad = {
         "truncated": _truncated_log(logs["usb"], tmp_path / "cut.mcap"),

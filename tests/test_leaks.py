@@ -19,6 +19,8 @@ from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
 from blendctl.sim.truth import GroundTruth
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 PROCESS = "screw-small"
 SEED = 105  # a tuning seed (scripts/tune_baseline.py) the baseline succeeds on; not an evaluation seed
 

@@ -13,6 +13,8 @@ from blendctl import executor
 from blendctl import recipe as rc
 from blendctl.recipe import load_recipe, recipes_dir
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 
 def test_sensor_noise_does_not_depend_on_the_block_size() -> None:
     """Small blocks keep each draw short; the values are those of one big draw, bit for bit."""

@@ -267,6 +267,7 @@ def test_safetensors_header_is_plain_json(tmp_path: Path) -> None:
 # --- dataset ---------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_load_runs_skips_unlabelled_and_reads_labels(log_dir: Path) -> None:
     notes: list[str] = []
     runs = load_runs(log_dir, notes.append)
@@ -297,12 +298,14 @@ def _empty(tmp_path: Path) -> Path:
     return folder
 
 
+@pytest.mark.slow
 def test_select_runs_caps_the_count(runs: list[LabelledRun]) -> None:
     assert len(select_runs(runs, "establish_contact", seed=0, max_runs=3)) == 3
     assert select_runs(runs, "establish_contact", 0, 3) == select_runs(runs, "establish_contact", 0, 3)
     assert select_runs(runs, "plug", seed=0) == []
 
 
+@pytest.mark.slow
 def test_windows_are_labelled_at_the_label(runs: list[LabelledRun]) -> None:
     run = runs[0]
     seg = run.segments_for("establish_contact")[0]
@@ -331,6 +334,7 @@ def _with(run: LabelledRun, **changes: Any) -> LabelledRun:
     return LabelledRun(**{**fields, **changes})
 
 
+@pytest.mark.slow
 def test_hard_negatives_are_pressed_and_still_or_at_the_edge(runs: list[LabelledRun]) -> None:
     run = max(runs, key=lambda r: r.segments[0].label)  # current 1.5 s, label 2.0 s
     seg = run.segments_for("establish_contact")[0]
@@ -349,6 +353,7 @@ def test_hard_negatives_are_pressed_and_still_or_at_the_edge(runs: list[Labelled
     assert counts["hard_negative_still"] + counts["hard_negative_edge"] == 20
 
 
+@pytest.mark.slow
 def test_segment_done_on_arrival_gives_positives_only(runs: list[LabelledRun]) -> None:
     run = runs[0]
     seg = run.segments_for("establish_contact")[0]
@@ -362,6 +367,7 @@ def test_segment_done_on_arrival_gives_positives_only(runs: list[LabelledRun]) -
     assert len(y) == 16 and np.all(y == 1) and counts["positive_on_arrival"] == 16
 
 
+@pytest.mark.slow
 def test_feature_stats_are_of_the_transformed_windows(runs: list[LabelledRun]) -> None:
     x, _ = draw_windows(runs[:2], "establish_contact", np.random.default_rng(0), Sampling(4, 4, 0))
     model = BiLSTMDetector()
@@ -374,6 +380,7 @@ def test_feature_stats_are_of_the_transformed_windows(runs: list[LabelledRun]) -
     np.testing.assert_allclose(std, flat.std(axis=0), rtol=1e-3, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_feature_stats_of_a_stride_model_are_of_its_decimated_windows(runs: list[LabelledRun]) -> None:
     x, _ = draw_windows(runs[:2], "establish_contact", np.random.default_rng(0), Sampling(4, 4, 0))
     model = BiLSTMDetector(stride=5)
@@ -387,6 +394,7 @@ def test_feature_stats_of_a_stride_model_are_of_its_decimated_windows(runs: list
     np.testing.assert_allclose(std, flat.std(axis=0), rtol=1e-3, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_replay_runs_every_n_steps(runs: list[LabelledRun]) -> None:
     seg = runs[0].segments_for("establish_contact")[0]
     ends = replay_ends(seg, 10)
@@ -412,6 +420,7 @@ def test_moving_average_rule_online_and_replayed() -> None:
 # --- training --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_tiny_training_lowers_the_loss_and_is_deterministic(runs: list[LabelledRun]) -> None:
     a = train_model("establish_contact", runs, _tiny_config(seed=5, epochs=3))
     b = train_model("establish_contact", runs, _tiny_config(seed=5, epochs=3))
@@ -438,6 +447,7 @@ def test_tiny_training_lowers_the_loss_and_is_deterministic(runs: list[LabelledR
     assert set(tr["curves"]) == {"T1", "T2", "T3", "all"}
 
 
+@pytest.mark.slow
 def test_training_in_worker_processes_gives_the_same_model(runs: list[LabelledRun]) -> None:
     one = train_model("establish_contact", runs, _tiny_config(seed=2, epochs=2))
     two = train_model("establish_contact", runs, replace(_tiny_config(seed=2, epochs=2), workers=2))
@@ -446,6 +456,7 @@ def test_training_in_worker_processes_gives_the_same_model(runs: list[LabelledRu
     assert one.sidecar["lopo"] == two.sidecar["lopo"]
 
 
+@pytest.mark.slow
 def test_detector_metrics_count_early_fires_and_misses(runs: list[LabelledRun]) -> None:
     class Constant(BiLSTMDetector):
         def __init__(self, value: float) -> None:
@@ -466,6 +477,7 @@ def test_detector_metrics_count_early_fires_and_misses(runs: list[LabelledRun]) 
     assert never["misses"] == len(runs) and never["delay_median_s"] is None
 
 
+@pytest.mark.slow
 def test_detector_predicts_like_the_model(tmp_path: Path, runs: list[LabelledRun]) -> None:
     model, path = _saved(tmp_path)
     det = Detector(path, kind="establish_contact")
@@ -480,6 +492,7 @@ def test_detector_predicts_like_the_model(tmp_path: Path, runs: list[LabelledRun
         Detector(path, kind="plug")
 
 
+@pytest.mark.slow
 def test_train_refuses_an_empty_training_set(runs: list[LabelledRun]) -> None:
     with pytest.raises(TrainingDataError, match="find_hole"):
         train_model("find_hole", runs, _tiny_config())
@@ -499,6 +512,7 @@ def test_cli_train_on_empty_folder_exits_2(tmp_path: Path) -> None:
     assert result.exit_code == 2 and "unknown model" in result.output
 
 
+@pytest.mark.slow
 def test_cli_train_writes_models(log_dir: Path, tmp_path: Path) -> None:
     # a named model without enough runs is bad input
     result = CliRunner().invoke(app, ["train", "plug", "--logs", str(log_dir), "--out", str(tmp_path)])
@@ -514,6 +528,7 @@ def test_cli_train_writes_models(log_dir: Path, tmp_path: Path) -> None:
     )  # every run held out once
 
 
+@pytest.mark.slow
 def test_cli_train_stride(log_dir: Path, tmp_path: Path) -> None:
     base = ["train", "establish_contact", "--logs", str(log_dir), "--out", str(tmp_path), "--budget-s", "1"]
     for bad in ("3", "0", "500"):
@@ -547,6 +562,7 @@ def test_goal_augmentation_moves_only_the_goal_within_the_tolerances() -> None:
     assert augment_goal(w, (0.0, 0.0), rng) is w
 
 
+@pytest.mark.slow
 def test_a_shallow_arrival_teaches_nothing(runs: list[LabelledRun]) -> None:
     from blendctl.memory.dataset import SHALLOW_ARRIVAL, teaches
 

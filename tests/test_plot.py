@@ -14,6 +14,8 @@ from blendctl.experiments.plot import decimate, figure_size_px, plot_run, run_ti
 from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 

@@ -16,6 +16,8 @@ from blendctl.runlog import RunLog, read_run
 from blendctl.sim.robot import panda_urdf_with_tool
 from blendctl.sim.tools import TOOLS
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 VARIANTS = {
     "usb": ["move_to_pose", "establish_contact", "find_socket", "plug", "unplug"],
     "peg-lt": ["move_to_pose", "establish_contact", "find_hole", "insert"],

@@ -31,6 +31,8 @@ from blendctl.experiments.report import ReportError, collect
 from blendctl.runlog import read_run
 from blendctl.vocabulary import Method
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 MODEL = "establish_contact"
 FILES = (f"{MODEL}.safetensors", f"{MODEL}.json")
 SHORT = ["bos.0.timeout_s=0.2"]

@@ -41,6 +41,8 @@ from blendctl.vocabulary import (
     TUNING_SEEDS,
 )
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 NAME = "touch-tight"
 OVERRIDES = [f"name={NAME}", "simulation.randomisation.fixture_height_m=0.008", "bos.1.timeout_s=1.8"]
 RUNS = 3

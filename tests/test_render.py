@@ -41,6 +41,9 @@ def _fresh_python(*args: str, timeout_s: float = 120.0) -> subprocess.CompletedP
     )
 
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
+
 @pytest.fixture(scope="module")
 def touch_log(tmp_path_factory: pytest.TempPathFactory, touch_recipe: Recipe, touch_text: str) -> Path:
     """A touch run at A with the oracle (the shortest process), logged."""

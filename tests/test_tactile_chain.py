@@ -19,6 +19,8 @@ import pytest
 from blendctl.memory.label import read_labels
 from blendctl.runlog import read_run
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 CLI = [sys.executable, "-m", "blendctl.cli"]
 SEED_START = 2000  # recording seeds: never evaluation (1-10) or tuning (101-105) seeds
 

@@ -22,6 +22,7 @@ from blendctl.switching.oracle import OraclePolicy
 CLI = [sys.executable, "-m", "blendctl.cli"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("position", ["A", "B"])
 def test_touch_succeeds_reaches_the_approach_pose_and_makes_contact(
     position: str, touch_recipe: Recipe, touch_text: str, tmp_path: Path
@@ -54,6 +55,7 @@ def test_touch_succeeds_reaches_the_approach_pose_and_makes_contact(
     assert abs(run.fields["pqm"][-1, 2] - goal[2]) < rnd.fixture_height_m + rnd.tool_length_m + 0.0005
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_log_data(touch_recipe: Recipe, touch_text: str, tmp_path: Path) -> None:
     a = read_run(run_trial(touch_recipe, touch_text, "A", "oracle", 5, tmp_path / "a.mcap").log)
     b = read_run(run_trial(touch_recipe, touch_text, "A", "oracle", 5, tmp_path / "b.mcap").log)
@@ -69,6 +71,7 @@ def test_same_seed_gives_identical_log_data(touch_recipe: Recipe, touch_text: st
     assert not np.array_equal(a.fields["q"][:100], c.fields["q"][:100])  # another seed, another run
 
 
+@pytest.mark.slow
 def test_cli_run_json_and_exit_code(tmp_path: Path) -> None:
     proc = subprocess.run(
         [*CLI, "run", "touch", "--pos", "B", "--seed", "2", "--log-dir", str(tmp_path), "--json"],
@@ -98,6 +101,7 @@ def _slow_touch(tmp_path: Path, touch_text: str) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_sigint_leaves_a_readable_log_ending_interrupted(tmp_path: Path, touch_text: str) -> None:
     recipe = _slow_touch(tmp_path, touch_text)
     logs = tmp_path / "logs"
@@ -128,6 +132,7 @@ class _Exploding(OraclePolicy):
         return super().done(inp, start_position)
 
 
+@pytest.mark.slow
 def test_exception_mid_run_closes_the_log_with_an_error_event(
     touch_recipe: Recipe, touch_text: str, tmp_path: Path
 ) -> None:
@@ -138,6 +143,7 @@ def test_exception_mid_run_closes_the_log_with_an_error_event(
     assert run.n_steps >= 300
 
 
+@pytest.mark.slow
 def test_timeout_is_reported_with_its_reason(touch_text: str, tmp_path: Path) -> None:
     data = yaml.safe_load(touch_text)
     data["bos"][1]["max_travel_m"] = 0.005  # never reaches the plate
@@ -148,6 +154,7 @@ def test_timeout_is_reported_with_its_reason(touch_text: str, tmp_path: Path) ->
     assert read_run(result.log).events[-1]["reason"] == "bo_timeout"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("content", [b"", b"not an mcap file at all\n" * 10, None])
 def test_inspect_rejects_bad_logs_cleanly(
     content: bytes | None, tmp_path: Path, touch_recipe, touch_text
@@ -180,6 +187,7 @@ def test_unknown_position_is_bad_input(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "touch" in proc.stderr
 
 
+@pytest.mark.slow
 def test_unusable_log_dir_is_bad_input(tmp_path: Path) -> None:
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder", encoding="utf-8")

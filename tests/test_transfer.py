@@ -26,6 +26,8 @@ from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import read_run
 from blendctl.vocabulary import MODEL_NAMES, WINDOW
 
+pytestmark = pytest.mark.slow  # every test here runs whole trials (or trains)
+
 MODELS = Path(__file__).resolve().parent.parent / "models"
 TOLERANCE = 0.05
 """Largest change of y_hat a moved window may cause (the issue's acceptance bound)."""
