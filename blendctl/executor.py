@@ -401,6 +401,7 @@ class _Trial:
             sim.post_roll_s,
             sim.dt_s,
             recovery=sim.recovery,
+            reflex=sim.reflex,
         )
         disturber = Disturber(draw_disturbances(recipe, seed), world, [bo.label for bo in recipe.bos])
         longest_s = recipe.longest_run_s()

@@ -138,6 +138,7 @@ _EVENT_JSON_SCHEMA = json.dumps(
 LOG_LEVELS: dict[str, str] = {
     EventKind.TRUE_END: "DEBUG",  # the referee's truth, not something the robot knows
     EventKind.RECOVERY: "WARNING",
+    EventKind.REFLEX: "WARNING",
     EventKind.DISTURBANCE: "WARNING",
     EventKind.DISTURBANCE_END: "WARNING",
     Outcome.FAILURE: "ERROR",

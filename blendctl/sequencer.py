@@ -27,6 +27,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
 from blendctl.control.bos import BOContext, reference
+from blendctl.control.reflex import CollisionReflex
 from blendctl.control.ufic import Reference, UficGains, pose_integral_limits, ufic, ufic_into
 from blendctl.referee import RunEnded
 from blendctl.runlog import Event
@@ -169,6 +170,10 @@ class BOSequencer:
         post_roll_s: How long the hold lasts after the last BO ends [s].
         dt_s: Control period [s].
         recovery: Whether the BOs' declared recoveries are used.
+        reflex: The robot's collision reflex on the sensed f_ext (``simulation.reflex``); None: off.
+            Tripped, the robot holds its pose (:class:`Hold`, with the reflex's stiffness) for
+            ``hold_s``, then the current BO fails with reason ``reflex``: its ``recover`` applies
+            whatever its ``when`` (the cell's automatic error recovery), else the run ends.
     """
 
     def __init__(
@@ -182,6 +187,7 @@ class BOSequencer:
         post_roll_s: float,
         dt_s: float,
         recovery: bool = True,
+        reflex: rc.Reflex | None = None,
     ) -> None:
         if not bos:
             raise ValueError("a BO sequence needs at least one BO")
@@ -195,6 +201,14 @@ class BOSequencer:
         self._post_roll_s = post_roll_s
         self._dt = dt_s
         self._recovery = recovery
+        self._reflex = (
+            None
+            if reflex is None
+            else CollisionReflex(reflex.force_n, reflex.torque_nm, reflex.filter_s, dt_s)
+        )
+        self._reflex_hold_s = 0.0 if reflex is None else reflex.hold_s
+        self._stop_stiffness = np.zeros(6) if reflex is None else np.asarray(reflex.stiffness, dtype=float)
+        self._stop_detail = ""
         self._wrenches = np.zeros((self.n_bos, 6))  # f_ctrl of each active BO; other rows zero
         self._targets = np.zeros((self.n_bos, 6))  # f_d of each active BO; other rows zero
         self._one_hot = np.eye(self.n_bos)
@@ -211,6 +225,10 @@ class BOSequencer:
         """Whether the running transition is a recovery (back to an earlier BO)."""
         self.hold: Hold | None = None
         """The post-roll hold, from when the last BO ended."""
+        self.stop: Hold | None = None
+        """The reflex stop: the hold from when the reflex tripped until the error recovery runs."""
+        self.stopped_at_s: float | None = None
+        """When the reflex tripped [s]; None outside a reflex stop."""
         self.finished_at_s: float | None = None
         """When the last BO ended [s] (the process's completion time)."""
         self.bo_end_times_s: list[float] = []
@@ -255,6 +273,19 @@ class BOSequencer:
         slot = self.slots[self.current]
         if slot.ctx is None:  # only the first BO: every later one starts when its predecessor ends
             self._begin_first(t_s, state, tank_j, events)
+        if self._reflex is not None and self.hold is None:
+            self._watch_reflex(t_s, state, tank_j, events)
+            if self.stop is not None:  # stopped: the hold alone, no BO acts, nothing is switched
+                wrench = self.stop.control(state, self._dt)
+                return Command(
+                    self._no_weights,
+                    wrench,
+                    self.stop.ref.wrench,
+                    self.stop.ref,
+                    self.current,
+                    0.0,
+                    tuple(events),
+                )
         if self.finished_at_s is None and not self.recovering:
             failure = self._failure(t_s, state)
             if failure is not None:
@@ -274,15 +305,54 @@ class BOSequencer:
         """
         if self.blend_start_s is None or self._alpha(t_s) < 1.0:
             return ()
+        return (self._complete_blend(tank_j),)
+
+    # --- the pieces of a step ----------------------------------------------------------------
+
+    def _complete_blend(self, tank_j: float) -> Event:
+        """The running blend is over: its target is current alone."""
         self.blend_start_s = None
         self.recovering = False
         self._retire_current()
         self.tank_marks_j.append(tank_j)
         event = Event(EventKind.BLEND_END, {"bo": self._labels[self.current]})
         self._policy.bo_started(self.current, self.slots[self.current].bo)
-        return (event,)
+        return event
 
-    # --- the pieces of a step ----------------------------------------------------------------
+    def _watch_reflex(self, t_s: float, state: RobotState, tank_j: float, events: list[Event]) -> None:
+        """The collision reflex on the sensed f_ext: trip into a stop, or end a stop held ``hold_s``
+        with the error recovery (the current BO fails with reason ``reflex``).
+
+        Raises:
+            RunEnded: The stop is over and no recovery applies (off, none declared, tries used up).
+        """
+        assert self._reflex is not None
+        trip = self._reflex.update(state.wrench_ext)  # filtered every step, stopped or not
+        if self.stop is not None:
+            if self.stopped_at_s is not None and t_s - self.stopped_at_s >= self._reflex_hold_s - 1e-9:
+                self.stop, self.stopped_at_s = None, None
+                self._fail(t_s, state, tank_j, events, str(EventKind.REFLEX), self._stop_detail)
+            return
+        if trip is None:
+            return
+        if self.blend_start_s is not None:  # a blend is cut short: its target is the BO that stops
+            events.append(self._complete_blend(tank_j))
+        self.stop, self.stopped_at_s = Hold(self._stop_stiffness, state), t_s
+        bo = self._labels[self.current]
+        unit = "N" if trip.axis.startswith("f") else "Nm"
+        self._stop_detail = (
+            f"BO {self.current} ({bo}): collision reflex, filtered f_ext {trip.axis} = "
+            f"{trip.value:.1f} {unit} beyond the {trip.threshold:g} {unit} threshold at {t_s:.3f} s"
+        )
+        data = {
+            "axis": trip.axis,
+            "value": trip.value,
+            "threshold": trip.threshold,
+            "index": self.current,
+            "bo": bo,
+            "hold_s": self._reflex_hold_s,
+        }
+        events.append(Event(EventKind.REFLEX, data))
 
     def _context(self, state: RobotState) -> BOContext:
         return BOContext(state.position, state.rotation, *self._goal)
@@ -339,7 +409,9 @@ class BOSequencer:
         cur = self.current
         rec = self.slots[cur].bo.recover
         trigger = "timeout" if reason == "bo_timeout" else reason
-        if not self._recovery or rec is None or trigger not in rec.when:
+        # a reflex is the robot's own error: the cell's error recovery runs whatever ``when`` lists
+        applies = rec is not None and (reason == EventKind.REFLEX or trigger in rec.when)
+        if not self._recovery or rec is None or not applies:
             raise RunEnded(False, reason, detail)
         if self.tries[cur] >= rec.max_tries:
             raise RunEnded(False, reason, f"{detail}; {rec.max_tries} recoveries to {rec.back_to} used up")

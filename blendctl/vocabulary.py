@@ -51,7 +51,11 @@ class EventKind(StrEnum):
     PROCESS_END = "process_end"
     """The last BO ended; the post-roll hold of ``post_roll_s`` follows."""
     RECOVERY = "recovery"
-    """BO ``src`` failed (``reason``: bo_timeout, no_progress): back to BO ``dst``, try ``try``."""
+    """BO ``src`` failed (``reason``: bo_timeout, no_progress, reflex): back to BO ``dst``, try ``try``."""
+    REFLEX = "reflex"
+    """The robot's collision reflex tripped (``axis``, filtered ``value`` and ``threshold`` of the
+    sensed f_ext [N or Nm], BO ``index``/``bo``, ``hold_s``): it stops and holds, then its error
+    recovery runs (a ``recovery`` with reason ``reflex``, or the run ends as ``reflex``)."""
     DISTURBANCE = "disturbance"
     """A declared disturbance begins (``what``: fixture_shift or push, and what was drawn)."""
     DISTURBANCE_END = "disturbance_end"

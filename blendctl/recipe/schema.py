@@ -50,6 +50,20 @@ other time inside a BO (a move's duration, a settle time, a disturbance's start)
 
 MAX_POST_ROLL_S = 5.0
 """Longest post-roll hold [s]: 10x the shipped 0.5 s; success is judged at its end."""
+REFLEX_FORCE_N: Vec3 = (20.0, 20.0, 45.0)
+"""Default reflex thresholds along base x, y, z of the sensed f_ext [N] (:class:`Reflex`)."""
+REFLEX_TORQUE_NM: Vec3 = (25.0, 25.0, 25.0)
+"""Default reflex thresholds about base x, y, z of the sensed f_ext [Nm]: libfranka's default."""
+REFLEX_FILTER_S = 0.01
+"""Default time constant of the reflex's low-pass of f_ext [s]."""
+REFLEX_STIFFNESS: Vec6 = (3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0)
+"""Default K_C of the reflex stop [N/m, Nm/rad]: libfranka's default Cartesian impedance."""
+MAX_REFLEX_FORCE_N = 200.0
+"""Largest reflex force threshold [N]: above the Panda's payload-and-push envelope, no reflex."""
+MAX_REFLEX_TORQUE_NM = 100.0
+"""Largest reflex moment threshold [Nm]."""
+MAX_REFLEX_FILTER_S = 0.1
+"""Longest reflex filter time constant [s]."""
 
 MAX_RUN_S = 600.0
 """Longest run a recipe may ask for, every BO to its timeout and every recovery used, plus the
@@ -766,6 +780,73 @@ def disturbance_bo(during: tuple[str, ...], bos: list[BO]) -> int | None:
     return next((i for i, bo in enumerate(bos) if bo.label in during or bo.kind in during), None)
 
 
+class Reflex(_Strict):
+    """The robot's collision reflex, as libfranka's ``setCollisionBehavior`` sets it: per-axis
+    thresholds on the *estimated* external wrench (the momentum observer's f_ext the controller
+    sees, never the simulator's truth), low-pass filtered. Passed, the robot stops, holds its pose
+    for ``hold_s`` and runs its error recovery: the current BO's ``recover`` (with recovery on),
+    else the run ends as ``reflex``. Every default was chosen at the training positions only
+    (docs/disturbances.md, "The reflex")."""
+
+    force_n: Vec3 = Field(
+        REFLEX_FORCE_N,
+        description="Thresholds on |f_ext| along base x, y, z [N], each in (0, 200] (MAX_REFLEX_FORCE_N). "
+        "Default 20, 20, 45 N. Along x and y libfranka's 20 N (setDefaultBehavior): the shipped processes' "
+        "peaks of the filtered f_ext there stay below 3 N at the training positions. Along z the "
+        "processes press: the peaks reach 35.3 N (the screws' 34 N press) and 27.7 N (the usb plug), "
+        "so z takes 45 N, 1.25x the largest, where 20 N would stop every screw.",
+    )
+    torque_nm: Vec3 = Field(
+        REFLEX_TORQUE_NM,
+        description="Thresholds on |moment of f_ext| about base x, y, z at the tool tip [Nm], each in "
+        "(0, 100] (MAX_REFLEX_TORQUE_NM). Default 25 Nm: libfranka's setDefaultBehavior; the processes' "
+        "peaks at the training positions stay below 0.6 Nm.",
+    )
+    filter_s: float = Field(
+        REFLEX_FILTER_S,
+        ge=0,
+        le=MAX_REFLEX_FILTER_S,
+        description="Time constant T_f of the first-order low-pass of f_ext [s]; 0: unfiltered; at most "
+        "0.1 s (MAX_REFLEX_FILTER_S): a reflex slower than that is no reflex. Default 10 ms (a 16 Hz "
+        "cut-off): at the training positions it takes the impact spikes of touch-down and plug-in "
+        "along x and y from up to 8.9 N down to 2.8 N and leaves the sustained presses along z as they "
+        "are (35.3 of 36.5 N), and a 50 N push still trips 20 N about 10 ms after it starts (the "
+        "observer's own 5 ms included).",
+    )
+    hold_s: float = Field(
+        0.5,
+        gt=0,
+        le=MAX_POST_ROLL_S,
+        description="How long the stopped robot holds the pose it had when the reflex tripped [s], "
+        "before its error recovery runs; at most 5 s (MAX_POST_ROLL_S). Default 0.5 s: longer than the "
+        "scenarios' pushes (at most 0.3 s), so the tool is at rest again when the recovery starts.",
+    )
+    stiffness: Vec6 = Field(
+        REFLEX_STIFFNESS,
+        description="K_C of the stop's hold, critically damped, no force control [N/m, Nm/rad]. Default "
+        "3000 N/m and 300 Nm/rad: libfranka's default Cartesian impedance (setDefaultBehavior), the "
+        "robot's own stiffest hold; a 50 N push displaces it 17 mm, the post-roll's 700 N/m 71 mm.",
+    )
+
+    @field_validator("force_n", "torque_nm")
+    @classmethod
+    def _thresholds(cls, v: Vec3, info: ValidationInfo) -> Vec3:
+        top, name = (
+            (MAX_REFLEX_FORCE_N, "MAX_REFLEX_FORCE_N")
+            if info.field_name == "force_n"
+            else (MAX_REFLEX_TORQUE_NM, "MAX_REFLEX_TORQUE_NM")
+        )
+        if not all(0 < x <= top for x in v):
+            raise ValueError(f"each threshold must be in (0, {top:g}] ({name}), got {list(v)}")
+        return v
+
+    @field_validator("stiffness")
+    @classmethod
+    def _stiffness_non_negative(cls, v: Vec6) -> Vec6:
+        _positive(v, "stiffness")
+        return v
+
+
 class Simulation(_Strict):
     """Simulation and detector settings."""
 
@@ -819,6 +900,13 @@ class Simulation(_Strict):
     disturbances: list[Disturbance] = Field(
         default_factory=list,
         description="Position disturbances of each trial (fixture shift, push), drawn from the seed.",
+    )
+    reflex: Reflex | None = Field(
+        None,
+        description="The robot's collision reflex on the sensed f_ext (libfranka's collision "
+        "thresholds): tripped, the robot stops, holds, logs a `reflex` event and runs the current BO's "
+        "`recover`, or the run ends as `reflex`. Off (null), as in the paper; `reflex: {}` takes the "
+        "defaults.",
     )
     recovery: bool = Field(
         False,
