@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from blendctl.executor import run_trial
-from blendctl.recipe import load_recipe, recipes_dir
+from blendctl.recipe import load_recipe, parse_recipe, recipes_dir
 from blendctl.runlog import read_run
 from blendctl.sim.truth import GroundTruth
 
@@ -68,3 +69,32 @@ def test_the_oracle_does_read_the_truth(tmp_path: Path, monkeypatch: pytest.Monk
     clean, dirty = _runs("oracle", tmp_path, monkeypatch)
     n = min(clean.n_steps, dirty.n_steps)
     assert not np.array_equal(clean.fields["tau"][:n], dirty.fields["tau"][:n])
+
+
+def test_the_reflex_trips_on_the_sensed_f_ext_alone(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The collision reflex is handed the robot's estimate, never the truth: with the truth garbage
+    (its wrench +-50 N, so a reflex on it would trip at other times), the same push trips it at the
+    same step and the robot commands bit-identical torques (touch at T1, baseline, recovery on)."""
+    data = yaml.safe_load((recipes_dir() / "touch.yaml").read_text(encoding="utf-8"))
+    data["simulation"] |= {
+        "recovery": True,
+        "reflex": {},
+        "disturbances": [
+            {"kind": "push", "during": "establish_contact", "after_s": [0.3, 0.3], "force_n": [50.0, 50.0],
+             "duration_s": [0.2, 0.2], "direction_rad": [0.0, 0.0]}
+        ],
+    }  # fmt: skip
+    data["bos"][1]["recover"] = {"back_to": "move_to_pose", "when": ["timeout"], "max_tries": 1}
+    text = yaml.safe_dump(data, sort_keys=False)
+    recipe = parse_recipe(text, "touch-reflex.yaml")
+    clean = read_run(run_trial(recipe, text, "T1", "baseline", 1000, tmp_path / "clean.mcap").log)
+    with monkeypatch.context() as m:
+        _garbage_truth(m)
+        dirty = read_run(run_trial(recipe, text, "T1", "baseline", 1000, tmp_path / "garbage.mcap").log)
+    kinds = ("reflex", "recovery", "bo_start", "bo_end")
+    reflexes = [e for e in clean.events if e["kind"] in kinds]
+    assert any(e["kind"] == "reflex" for e in reflexes)  # it did trip
+    assert reflexes == [e for e in dirty.events if e["kind"] in kinds]
+    n = min(clean.n_steps, dirty.n_steps)
+    assert np.array_equal(clean.fields["tau"][:n], dirty.fields["tau"][:n])
+    assert not np.array_equal(clean.fields["wrench_true"][:n], dirty.fields["wrench_true"][:n])

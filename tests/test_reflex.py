@@ -257,3 +257,26 @@ def test_a_damaged_part_stays_a_strict_failure_with_the_reflex_and_recovery_on(t
     assert not [e for e in events if e["kind"] == EventKind.RECOVERY]  # no recovery undoes it
     assert result.reason == "damage" and not result.success and not result.completed
     assert "30 N limit" in result.detail
+
+
+@pytest.mark.slow
+def test_a_reflex_that_never_trips_changes_nothing(tmp_path: Path) -> None:
+    """On, it only watches: a touch run at T1 that never reaches a threshold is bit-identical to
+    the same run with the reflex off (the golden runs pin the off case itself)."""
+    runs = {}
+    for reflex in (None, {}):
+        data = _touch_data()
+        data["simulation"]["reflex"] = reflex
+        recipe, text = _parse(data)
+        log = tmp_path / f"{reflex is not None}.mcap"
+        run_trial(recipe, text, "T1", Method.ORACLE, 1000, log)
+        runs[reflex is not None] = read_run(log)
+    off, on = runs[False], runs[True]
+    assert not [e for e in on.events if e["kind"] == EventKind.REFLEX]
+    assert on.n_steps == off.n_steps
+    for name, values in off.fields.items():
+        assert np.array_equal(values, on.fields[name], equal_nan=True), name  # no detector: NaN
+    strip = ("loop_wall_s",)
+    assert [{k: v for k, v in e.items() if k not in strip} for e in on.events] == [
+        {k: v for k, v in e.items() if k not in strip} for e in off.events
+    ]

@@ -791,16 +791,17 @@ class Reflex(_Strict):
     force_n: Vec3 = Field(
         REFLEX_FORCE_N,
         description="Thresholds on |f_ext| along base x, y, z [N], each in (0, 200] (MAX_REFLEX_FORCE_N). "
-        "Default 20, 20, 45 N. Along x and y libfranka's 20 N (setDefaultBehavior): the shipped processes' "
-        "peaks of the filtered f_ext there stay below 3 N at the training positions. Along z the "
-        "processes press: the peaks reach 35.3 N (the screws' 34 N press) and 27.7 N (the usb plug), "
-        "so z takes 45 N, 1.25x the largest, where 20 N would stop every screw.",
+        "Default 20, 20, 45 N. Along x and y libfranka's 20 N (its examples' setDefaultBehavior): the six "
+        "shipped processes' peaks of the filtered f_ext there stay below 4 N at the training positions "
+        "T1 and T3. Along z the processes press: the peaks reach 35.3 N (the screws' 34 N press) and "
+        "27.7 N (the usb plug), so z takes 45 N, 1.25x the largest, where 20 N would stop every screw "
+        "and plug.",
     )
     torque_nm: Vec3 = Field(
         REFLEX_TORQUE_NM,
         description="Thresholds on |moment of f_ext| about base x, y, z at the tool tip [Nm], each in "
         "(0, 100] (MAX_REFLEX_TORQUE_NM). Default 25 Nm: libfranka's setDefaultBehavior; the processes' "
-        "peaks at the training positions stay below 0.6 Nm.",
+        "peaks at the training positions stay below 0.6 Nm (a push at the tip has no moment there).",
     )
     filter_s: float = Field(
         REFLEX_FILTER_S,
@@ -808,10 +809,10 @@ class Reflex(_Strict):
         le=MAX_REFLEX_FILTER_S,
         description="Time constant T_f of the first-order low-pass of f_ext [s]; 0: unfiltered; at most "
         "0.1 s (MAX_REFLEX_FILTER_S): a reflex slower than that is no reflex. Default 10 ms (a 16 Hz "
-        "cut-off): at the training positions it takes the impact spikes of touch-down and plug-in "
-        "along x and y from up to 8.9 N down to 2.8 N and leaves the sustained presses along z as they "
-        "are (35.3 of 36.5 N), and a 50 N push still trips 20 N about 10 ms after it starts (the "
-        "observer's own 5 ms included).",
+        "cut-off): at the training positions it halves the impact spikes of touch-down and plug-in "
+        "(along x up to 8.9 N raw, at most 3.9 N filtered; the plate's touch-down along z 25.6 N raw, "
+        "11.8 N filtered) and leaves the sustained presses along z as they are (35.3 of 36.5 N), while "
+        "a 50 N push still trips 20 N 10 ms after it starts (the observer's own 5 ms included).",
     )
     hold_s: float = Field(
         0.5,
@@ -824,8 +825,9 @@ class Reflex(_Strict):
     stiffness: Vec6 = Field(
         REFLEX_STIFFNESS,
         description="K_C of the stop's hold, critically damped, no force control [N/m, Nm/rad]. Default "
-        "3000 N/m and 300 Nm/rad: libfranka's default Cartesian impedance (setDefaultBehavior), the "
-        "robot's own stiffest hold; a 50 N push displaces it 17 mm, the post-roll's 700 N/m 71 mm.",
+        "3000 N/m and 300 Nm/rad: libfranka's default Cartesian impedance (its examples' "
+        "setDefaultBehavior); a 50 N push displaces the tool 17 mm, where the post-roll's 700 N/m "
+        "would give 71 mm.",
     )
 
     @field_validator("force_n", "torque_nm")
