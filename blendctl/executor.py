@@ -5,6 +5,7 @@ The one place that steps the simulator. One control step, top to bottom (docs/de
     sense (q, q_dot, tau_j + noise; f_ext from the momentum observer + noise)
     -> pinocchio: J, M_C, C_C, f_g                                  (1)
     -> PQM vector s_t                                               (7)-(9)
+    -> collision reflex (opt-in): filtered f_ext past a threshold: stop, hold, error recovery
     -> switching policy: is the current BO done?                    (10)-(13) / baseline / oracle
     -> blending weights                                             (14)-(19)
     -> each active BO's UFIC wrench                                 (3)-(5)
@@ -18,8 +19,8 @@ builds the trial's true world (:mod:`blendctl.trial`). Judging the run from the 
 is the referee's job (:mod:`blendctl.referee`); only it and the oracle get the truth port.
 
 A run ends on success, on a failure with a distinct reason (premature transition, BO
-timeout, controller fault, empty tank, process not complete), or on an exception / Ctrl-C;
-in every case the MCAP log is closed with a last event saying how it ended.
+timeout, reflex, damage, controller fault, empty tank, process not complete), or on an
+exception / Ctrl-C; in every case the MCAP log is closed with a last event saying how it ended.
 """
 
 from __future__ import annotations

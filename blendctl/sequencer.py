@@ -11,6 +11,10 @@ done, starts the next BO as a blend or a hard switch (one code path for both), a
 and the events to log. After the physics step, :meth:`BOSequencer.end_step` completes a
 blend whose weight reached 1.
 
+With ``simulation.reflex`` on it also runs the robot's collision reflex on the sensed f_ext
+(:mod:`blendctl.control.reflex`): tripped, no BO acts while the robot holds its pose for
+``hold_s``; then the current BO fails with reason ``reflex`` and its ``recover`` applies.
+
 Pure: it reads the robot snapshot and never touches MuJoCo, so it is tested on hand-made
 states (``tests/test_sequencer.py``).
 """
@@ -59,15 +63,15 @@ class Command(NamedTuple):
     """What the BOs command at one step, before the valve and the torque mapping."""
 
     weights: F64
-    """w_BO of (16)-(19) (n_bos,); all zero in the post-roll hold."""
+    """w_BO of (16)-(19) (n_bos,); all zero in the post-roll hold and in a reflex stop."""
     wrench: F64
     """f'_ctrl of (20) (6,) [N, Nm]."""
     wrench_target: F64
-    """f_d blended like f'_ctrl (6,) [N, Nm]; zero in the post-roll hold."""
+    """f_d blended like f'_ctrl (6,) [N, Nm]; zero in the post-roll hold and in a reflex stop."""
     reference: Reference
-    """x_d of the current BO (of the hold in the post-roll)."""
+    """x_d of the current BO (of the hold in the post-roll and in a reflex stop)."""
     active_bo: int
-    """Index of the current BO; n_bos in the post-roll hold."""
+    """Index of the current BO (the stopped one in a reflex stop); n_bos in the post-roll hold."""
     alpha: float
     """Blend parameter of (15) [-]; 0 outside a blend."""
     events: tuple[Event, ...]
@@ -267,7 +271,7 @@ class BOSequencer:
             tank_j: E_tank before this step's update [J] (written into the events).
 
         Raises:
-            RunEnded: The current BO failed (timeout, no progress) and is not recovered.
+            RunEnded: The current BO failed (timeout, no progress, reflex) and is not recovered.
         """
         events: list[Event] = []
         slot = self.slots[self.current]

@@ -196,8 +196,9 @@ def event_rows(run: RunLog) -> list[dict[str, Any]]:
     ``dst``; a recovery's ``from_bo``), else the BO current at that time (``hold`` after
     ``process_end``); ``None`` before the first BO. ``cause`` says why, where the event says:
     a ``bo_end``'s :class:`~blendctl.vocabulary.EndCause`, a ``recovery``'s or an outcome's
-    ``reason`` (``bo_timeout``, ``no_progress``, ...), a disturbance's ``what``. Labels come from
-    the metadata's ``bo_labels`` (no recipe is parsed: an old log reads too).
+    ``reason`` (``bo_timeout``, ``no_progress``, ...), a disturbance's ``what``, a reflex's
+    ``axis``. Labels come from the metadata's ``bo_labels`` (no recipe is parsed: an old log
+    reads too).
     """
     labels = run.metadata.get("bo_labels", "").split(",")
 
@@ -215,7 +216,7 @@ def event_rows(run: RunLog) -> list[dict[str, Any]]:
             named = label(ev.get("dst"))
         elif kind == EventKind.RECOVERY:
             named = ev.get("from_bo") if isinstance(ev.get("from_bo"), str) else label(ev.get("src"))
-        elif kind in (EventKind.BO_START, EventKind.BO_END, EventKind.TRUE_END):
+        elif kind in (EventKind.BO_START, EventKind.BO_END, EventKind.TRUE_END, EventKind.REFLEX):
             named = named or label(ev.get("index"))
         else:  # a disturbance's index counts disturbances, not BOs
             named = named if kind == EventKind.BLEND_END else None
@@ -223,7 +224,7 @@ def event_rows(run: RunLog) -> list[dict[str, Any]]:
             current = named
         elif kind == EventKind.PROCESS_END:
             current = "hold"
-        why = next((ev[k] for k in ("cause", "reason", "what") if isinstance(ev.get(k), str)), None)
+        why = next((ev[k] for k in ("cause", "reason", "what", "axis") if isinstance(ev.get(k), str)), None)
         why = None if why == kind else why  # a success's reason is "success"
         rows.append({"kind": kind, "t_s": ev.get("t_s"), "bo": named or current, "cause": why})
     return rows

@@ -12,6 +12,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 import yaml
@@ -21,12 +22,14 @@ from blendctl import recipe as rc
 from blendctl.control.reflex import AXES, CollisionReflex, lowpass, lowpass_gain, tripped
 from blendctl.errors import RecipeError
 from blendctl.executor import run_trial
+from blendctl.experiments.plot import _mark_events
 from blendctl.recipe import parse_recipe, recipes_dir
 from blendctl.referee import RunEnded
 from blendctl.runlog import read_run
 from blendctl.sequencer import BOSequencer
 from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
+from blendctl.timeline import bo_timeline, event_rows
 from blendctl.vocabulary import EndCause, EventKind, Method
 
 DT = 1e-3
@@ -235,6 +238,13 @@ def test_a_push_trips_the_reflex_the_robot_stops_and_recovers_and_the_run_comple
     assert result.completed and result.recoveries == 1
     assert not result.success and result.reason == "reflex"
     assert [e["kind"] for e in run.events].count(EventKind.PROCESS_END) == 1
+    # inspect names it, plot marks it
+    (row,) = [r for r in event_rows(run) if r["kind"] == EventKind.REFLEX]
+    assert (row["bo"], row["cause"]) == ("establish_contact", "fx")
+    fig, ax = plt.subplots()
+    labels = [h.get_label() for h in _mark_events([ax], run, bo_timeline(run))]
+    plt.close(fig)
+    assert "reflex (the robot stops and holds)" in labels
 
 
 @pytest.mark.slow

@@ -69,6 +69,7 @@ or dotted for a recipe condition; an unknown or unlogged cause is drawn solid.""
 _TRUE_END: dict[str, Any] = {"color": "black", "lw": 1.1, "ls": (0, (3, 2)), "zorder": 1.6}
 _RECOVERY: dict[str, Any] = {"color": "tab:green", "lw": 2.0, "ls": "-", "zorder": 1.7}
 _DISTURBANCE: dict[str, Any] = {"color": "tab:purple", "lw": 1.4, "ls": "-.", "zorder": 1.7}
+_REFLEX: dict[str, Any] = {"color": "tab:red", "lw": 2.0, "ls": ":", "zorder": 1.7}
 _BLEND_SHADE: dict[str, Any] = {"color": "tab:blue", "alpha": 0.10, "lw": 0, "zorder": 0.5}
 _HOLD_SHADE: dict[str, Any] = {"color": "0.5", "alpha": 0.12, "lw": 0, "zorder": 0.5}
 _Line = Callable[..., None]
@@ -337,13 +338,16 @@ def _mark_events(axes: Sequence[Axes], run: RunLog, timeline: Sequence[BOSpan]) 
     if hold_s is not None:
         seen.add(EventKind.PROCESS_END)
         spans.append((hold_s, t_end, _HOLD_SHADE))
-    for ev in run.events:  # recoveries and disturbances: straight from their events
+    for ev in run.events:  # recoveries, disturbances and reflexes: straight from their events
         if ev.get("kind") == EventKind.RECOVERY:
             seen.add(EventKind.RECOVERY)
             lines.append((float(ev["t_s"]), _RECOVERY))
         elif ev.get("kind") == EventKind.DISTURBANCE:
             seen.add(EventKind.DISTURBANCE)
             lines.append((float(ev["t_s"]), _DISTURBANCE))
+        elif ev.get("kind") == EventKind.REFLEX:
+            seen.add(EventKind.REFLEX)
+            lines.append((float(ev["t_s"]), _REFLEX))
     lines.sort(key=lambda mark: mark[0])  # in time order, as the events were logged
     for ax in axes:
         for a, b, style in spans:
@@ -370,4 +374,6 @@ def _mark_events(axes: Sequence[Axes], run: RunLog, timeline: Sequence[BOSpan]) 
         handles.append(Line2D([], [], **_RECOVERY, label="recovery (back to an earlier BO)"))
     if EventKind.DISTURBANCE in seen:
         handles.append(Line2D([], [], **_DISTURBANCE, label="disturbance (shift, push)"))
+    if EventKind.REFLEX in seen:
+        handles.append(Line2D([], [], **_REFLEX, label="reflex (the robot stops and holds)"))
     return handles
