@@ -248,6 +248,36 @@ def test_a_push_trips_the_reflex_the_robot_stops_and_recovers_and_the_run_comple
 
 
 @pytest.mark.slow
+def test_a_push_during_the_insert_is_recovered_by_the_recipes_own_recover(tmp_path: Path) -> None:
+    """peg-lt at T1: 50 N along x 0.3 s into the insert. The hole's walls take much of the push, so
+    the sensed f_ext trips later than in free space; the insert's shipped ``recover`` (back to the
+    approach, two tries, declared for timeout and no_progress) is the error recovery."""
+    data = dict(yaml.safe_load((recipes_dir() / "peg-lt.yaml").read_text(encoding="utf-8")))
+    push = {
+        **PUSH,
+        "during": "insert",
+        "after_s": [0.3, 0.3],
+        "force_n": [50.0, 50.0],
+        "duration_s": [0.2, 0.2],
+    }
+    data["simulation"] |= {"recovery": True, "reflex": {}, "disturbances": [push]}
+    recipe, text = _parse(data)
+    log = tmp_path / "peg.mcap"
+    result = run_trial(recipe, text, "T1", Method.ORACLE, 1000, log)
+    run = read_run(log)
+    (trip,) = [e for e in run.events if e["kind"] == EventKind.REFLEX]
+    (rec,) = [e for e in run.events if e["kind"] == EventKind.RECOVERY]
+    assert (trip["axis"], trip["bo"]) == ("fx", "insert")
+    assert (rec["reason"], rec["from_bo"], rec["to_bo"], rec["try"], rec["max_tries"]) == (
+        "reflex", "insert", "move_to_pose", 1, 2
+    )  # fmt: skip
+    t, speed = run.t_s, np.linalg.norm(run.fields["pqm"][:, 6:9], axis=1)
+    end_of_hold = (t >= rec["t_s"] - 0.03) & (t < rec["t_s"])
+    assert speed[end_of_hold].max() < 0.005  # at rest when the recovery starts
+    assert result.completed and result.recoveries == 1 and result.reason == "reflex"
+
+
+@pytest.mark.slow
 def test_a_damaged_part_stays_a_strict_failure_with_the_reflex_and_recovery_on(tmp_path: Path) -> None:
     """60 N straight down 1.2 s into establish contact, on a part rated 30 N: the reflex trips, the
     stop's hold still lets the push drive the tool onto the plate, and the damage ends the run."""
