@@ -42,6 +42,8 @@ SCENARIOS: dict[str, tuple[str, ...]] = {
     "shift-insert-2mm": (_RECOVERY_ON, _shift(_INSERT, 0.002)),
     "push-search": (_RECOVERY_ON, _push(_SEARCH)),
     "push-insert": (_RECOVERY_ON, _push(_INSERT)),
+    # push-insert's pushes with the robot's collision reflex on at its defaults, so the two compare
+    "reflex-push-insert": (_RECOVERY_ON, "simulation.reflex={}", _push(_INSERT)),
 }
 """Scenario name -> its ``--set`` overrides (``docs/results/scenario-NAME``)."""
 
