@@ -49,6 +49,7 @@ SCENARIO_ROWS: tuple[tuple[str, str, str], ...] = (
     ("shift-insert-2mm", "on", "shift-insert-2mm"),
     ("push-insert", "on", "push-insert"),
     ("push-search", "on", "push-search"),
+    ("reflex-push-insert", "on", "reflex-push-insert"),
 )
 """The scenario table's rows: label, recovery, folder under docs/results ("" = the default)."""
 
