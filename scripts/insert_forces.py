@@ -20,13 +20,12 @@ import numpy as np
 
 from blendctl.errors import LogError
 from blendctl.runlog import read_run
+from blendctl.timeline import find_logs
 
 
 def _logs(paths: list[str]) -> list[Path]:
-    out: list[Path] = []
-    for p in map(Path, paths):
-        out += sorted(p.rglob("*.mcap")) if p.is_dir() else [p]
-    return out
+    """The logs named, a folder standing for every run log below it (:func:`find_logs`)."""
+    return [log for p in map(Path, paths) for log in (find_logs(p) if p.is_dir() else [p])]
 
 
 def main() -> None:

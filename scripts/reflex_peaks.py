@@ -21,13 +21,12 @@ from blendctl.control.reflex import lowpass, lowpass_gain
 from blendctl.errors import LogError
 from blendctl.recipe import parse_recipe
 from blendctl.runlog import read_run
+from blendctl.timeline import find_logs
 
 
 def _logs(paths: list[str]) -> list[Path]:
-    out: list[Path] = []
-    for p in map(Path, paths):
-        out += sorted(p.rglob("*.mcap")) if p.is_dir() else [p]
-    return out
+    """The logs named, a folder standing for every run log below it (:func:`find_logs`)."""
+    return [log for p in map(Path, paths) for log in (find_logs(p) if p.is_dir() else [p])]
 
 
 def main() -> None:
