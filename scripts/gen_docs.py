@@ -50,10 +50,26 @@ SCENARIO_ROWS: tuple[tuple[str, str, str], ...] = (
     ("push-insert", "on", "push-insert"),
     ("push-search", "on", "push-search"),
     ("reflex-push-insert", "on", "reflex-push-insert"),
+    ("reflex-push-large", "on", "reflex-push-large"),
+    ("contact-and-screw", "on", "contact-and-screw"),
 )
 """The scenario table's rows: label, recovery, folder under docs/results ("" = the default)."""
 
+SCENARIO_PENDING: frozenset[str] = frozenset({"reflex-push-large", "contact-and-screw"})
+"""Folders of scenarios defined before their reports are built (``scripts/scenarios.sh NAME``): their
+rows are left out of the tables while ``docs/results/scenario-NAME`` does not exist. Any other
+missing folder is an error, as before. Drop a name here once its report is committed."""
+
 METHODS = ("learned", "baseline", "oracle")
+
+
+def scenario_rows(results: Path = RESULTS) -> list[tuple[str, str, str]]:
+    """:data:`SCENARIO_ROWS` less the pending scenarios whose report folder is not there yet."""
+    return [
+        row
+        for row in SCENARIO_ROWS
+        if row[2] not in SCENARIO_PENDING or (results / f"scenario-{row[2]}").is_dir()
+    ]
 
 
 # --- small helpers --------------------------------------------------------------------------------
@@ -322,7 +338,7 @@ def _wilson(k: int, n: int) -> str:
 def scenario_table(results: Path = RESULTS) -> str:
     """Per scenario and method, pooled over variants and positions: strict, completed, recoveries, cycle."""
     rows = []
-    for label, recovery, folder in SCENARIO_ROWS:
+    for label, recovery, folder in scenario_rows(results):
         src = results / f"scenario-{folder}" if folder else results
         cells = _read_csv(src / "recoveries.csv")
         for i, method in enumerate(METHODS):
@@ -342,7 +358,7 @@ def scenario_table(results: Path = RESULTS) -> str:
 def speed_table(results: Path = RESULTS) -> str:
     """The campaigns' loop speed (two workers on two cores), from each report's speed.csv."""
     rows = []
-    for label, _, folder in (("default protocol", "", ""), *SCENARIO_ROWS[1:]):
+    for label, _, folder in (("default protocol", "", ""), *scenario_rows(results)[1:]):
         src = results / f"scenario-{folder}" if folder else results
         for i, c in enumerate(_read_csv(src / "speed.csv")):
             rows.append(
@@ -364,7 +380,7 @@ def speed_table(results: Path = RESULTS) -> str:
 def provenance(results: Path = RESULTS) -> str:
     """Which code version and overrides each report under docs/results was built from."""
     rows = []
-    for _, _, folder in (("", "", ""), *SCENARIO_ROWS[1:]):
+    for _, _, folder in (("", "", ""), *scenario_rows(results)[1:]):
         src = results / f"scenario-{folder}" if folder else results
         rep = json.loads(src.joinpath("report.json").read_text(encoding="utf-8"))
         rows.append(

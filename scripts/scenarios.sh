@@ -7,7 +7,7 @@
 set -euo pipefail
 out=${BLENDCTL_SCENARIOS_OUT:-logs/scenarios}
 names=("$@")
-[ ${#names[@]} -gt 0 ] || names=(recovery-on shift-search-1mm shift-search-2mm shift-insert-1mm shift-insert-2mm push-search push-insert)
+[ ${#names[@]} -gt 0 ] || names=(recovery-on shift-search-1mm shift-search-2mm shift-insert-1mm shift-insert-2mm push-search push-insert reflex-push-large contact-and-screw)
 for name in "${names[@]}"; do
   overrides=$(python -m blendctl.experiments.scenarios "$name")  # exit 2 names the known ones
   sets=()
