@@ -40,6 +40,10 @@ bos:
       condition: {kind: pose_reached, tolerance_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.01}
       baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.002}
     timeout_s: 6.0
+    # no recover: the first BO, a pose move in free space (no contact is planned before it ends).
+    # There is no earlier BO to go back to (a recovery returns to an earlier one), and a move that
+    # times out met what the same move from the same start would meet again (the arm blocked, the
+    # pose out of reach). Every recovery below comes back here; a timeout then ends the run.
   - kind: establish_contact
     gains:  # Table I, BO2
       stiffness: [700, 700, 700, 50, 50, 50]
@@ -52,6 +56,14 @@ bos:
       learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: 0.00003}
     timeout_s: 5.0
+    # no recover: a timeout here is a descent that never ended: the reference goes straight down
+    # 30 mm from the approach (15 mm past the believed surface) and no end came (no part
+    # below, or for the baseline a part higher than its threshold). Going back to move_to_pose
+    # repeats the same descent from the same pose onto the same part, which ends the same way; no
+    # disturbance of the shipped scenarios acts during it. An early (wrong) end is not this BO's
+    # failure but the next one's: the search then presses down from wherever the tool is (in the
+    # air it sinks onto the part) and, if it never meets the mouth, times out and goes back to
+    # move_to_pose (its recover).
   - kind: find_hole
     # Table I, BO4. z is force-controlled (K_z = 0), so critical damping gives D_z = 0: the floor
     # of 1000 Ns/m keeps the drop into the chamfer slow (2 N / 1000 Ns/m = 2 mm/s), so the peg is
@@ -82,6 +94,26 @@ bos:
       learned: {model: find_hole, threshold: 0.90, moving_average: 2}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.00043}
     timeout_s: 40.0
+    # A search that times out goes back to the approach above the believed hole (twice at most),
+    # then touches down and searches again from the believed pose, as the push-in BO after it does.
+    # Only the timeout: no_progress measures the depth the tip gains at full force, and a search
+    # presses on the flat at one height until it meets the hole, so "no depth" is its normal
+    # state, not a stall. The timeout stays 40 s (the default protocol is unchanged): the spiral
+    # covers its 6 mm radius in pi R^2 / (pitch v) = 28.3 s and then circles at
+    # that radius, 9.4 s a turn, so 40 s is the whole spiral and 1.2 turns at its edge: a
+    # tool that is still on the spiral and has not met the hole by then will not. A retry costs at
+    # most 6 + 5 + 40 s and three blends.
+    # The miss, from the physics of a push: 10-30 N for 0.1-0.3 s (up to 9 N s) against the
+    # 700 N/m x/y spring throws the peg centimetres off the spiral, where it stays: at T1 seed
+    # 1007 (29 N for 0.29 s, peg-lt) it came to rest ~28 mm off the hole and sank slowly (1 mm in
+    # 5 s) while the spiral circled the mouth for the whole 40 s. Lifting to the approach frees
+    # it.
+    # Checked, not tuned, at the training positions T1-T5 only (push-search overrides, oracle):
+    # seeds 1000-1001 (pushes of 11-12 N for 0.13-0.15 s) 10 of 10 completed before and after,
+    # no search failed; seed 1007 (the strongest push drawn for seeds 1000-1029) 1 of 5 before,
+    # 5 of 5 after (T1-T4 each with one recovery, about 51 s). No run at A or B chose this.
+    # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
+    recover: {back_to: move_to_pose, when: [timeout], max_tries: 2}
   - kind: insert
     # BO6 has no stiffness in Table I. Chosen: xy 200 N/m, a soft centring spring (a 1 mm offset
     # of the start from the hole axis costs 0.2 N of wall load); z 0, pure force control of

@@ -48,6 +48,10 @@ bos:
         {kind: pose_reached, tolerance_m: 0.0005, tolerance_z_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.005}
       baseline: {axis: xy, relative_to: target, op: below, value_m: 0.0005}
     timeout_s: 6.0
+    # no recover: the first BO, a pose move in free space (no contact is planned before it ends).
+    # There is no earlier BO to go back to (a recovery returns to an earlier one), and a move that
+    # times out met what the same move from the same start would meet again (the arm blocked, the
+    # pose out of reach). Every recovery below comes back here; a timeout then ends the run.
   - kind: establish_contact
     gains:  # Table I, BO2
       stiffness: [700, 700, 700, 50, 50, 50]
@@ -62,6 +66,14 @@ bos:
       learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.00044}
     timeout_s: 5.0
+    # no recover: a timeout here is a descent that never ended: the reference goes straight down
+    # 30 mm from the approach (15 mm past the believed surface) and no end came (no part
+    # below, or for the baseline a part higher than its threshold). Going back to move_to_pose
+    # repeats the same descent from the same pose onto the same part, which ends the same way; no
+    # disturbance of the shipped scenarios acts during it. An early (wrong) end is not this BO's
+    # failure but the next one's: find_screw then presses from wherever the bit is (in the air it
+    # sinks onto the head); a bit that never settles in the recess times out and goes back to
+    # move_to_pose (its recover).
   - kind: find_screw
     gains:
       # Table I gives BO5 no stiffness. xy 100 N/m: compliant enough that the head's conical
@@ -83,6 +95,20 @@ bos:
       condition: {kind: settled, duration_s: 0.4, max_speed_m_s: 0.002}
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.00167}
     timeout_s: 3.0
+    # A find_screw that times out goes back to the approach above the believed head (twice at most)
+    # and lands again. Physics: the bit is pressed at 10 N on a 100 N/m x/y spring at the xy where
+    # it started; the head's cone captures it within 1.7 mm of the axis and settles it there in well
+    # under the 3 s timeout. A timeout means it never settled in the recess: a push (10-30 N for
+    # 0.1-0.3 s against 100 N/m and 200 Ns/m, up to ~45 mm unless the recess holds it) threw it
+    # off the head, or it landed off the cone. Pressing on from there cannot bring it back (this
+    # BO does not search); the approach re-aims at the believed head. Only the timeout: the bit
+    # gains at most the cone's ~1.7 mm of depth and then stops by design (settled is its end), so
+    # no depth is no sign of a stall.
+    # Checked, not tuned, at the training positions T1-T5 only (push-search overrides, oracle):
+    # seeds 1000-1001 10 of 10 and seed 1007 (29 N for 0.29 s) 5 of 5 completed before and after;
+    # no find_screw failed (the pressed recess held the bit), so the recovery was not exercised.
+    # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
+    recover: {back_to: move_to_pose, when: [timeout], max_tries: 2}
   - kind: screw
     gains:
       # Table I gives BO7 no stiffness. z 0: the driver is pushed with a constant force and the
@@ -101,6 +127,17 @@ bos:
       learned: {model: screw_driving, threshold: 0.90, moving_average: 4}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.00850}
     timeout_s: 4.0
+    # A screw that times out goes back to the approach above the believed head (twice at most),
+    # lands, settles the bit and drives again. Physics: pushed at 35 N, the driver runs and the
+    # screw goes down at ~7 mm/s, its 8.5 mm in about 1.2 s, well inside the 4 s
+    # timeout. A timeout means the bit is not driving it: a wrong end of find_screw left it beside
+    # the recess, or it cammed out. From the approach the bit lands on the head again; a screw that
+    # did go in is lower, which establish contact absorbs (it descends until contact). Only the
+    # timeout: a seated screw stops going down too, so no depth does not tell a stalled bit from a
+    # finished screw whose end the detector has yet to see. Not exercised at the training
+    # positions in push-search (no pushes act during this BO); declared from the physics above.
+    # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
+    recover: {back_to: move_to_pose, when: [timeout], max_tries: 2}
 blending: {duration_s: 0.5, sharpness: 10.0}
 tank: {initial_j: 1.0, cap_j: null}
 simulation:

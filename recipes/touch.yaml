@@ -34,6 +34,10 @@ bos:
       condition: {kind: pose_reached, tolerance_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.01}
       baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.002}
     timeout_s: 6.0
+    # no recover: the first BO, a pose move in free space (no contact is planned before it ends).
+    # There is no earlier BO to go back to (a recovery returns to an earlier one), and a move that
+    # times out met what the same move from the same start would meet again (the arm blocked, the
+    # pose out of reach). Every recovery below comes back here; a timeout then ends the run.
   - kind: establish_contact
     gains:  # Table I, BO2
       stiffness: [700, 700, 700, 50, 50, 50]
@@ -46,6 +50,9 @@ bos:
       learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: 0.0005}
     timeout_s: 5.0
+    # no recover: the last BO, whose end (the contact itself) the referee judges; no later BO
+    # finds a wrong end. A timeout is a descent of 50 mm (20 mm past the believed plate) that never
+    # ended: going back to move_to_pose repeats the same descent onto the same plate.
 blending: {duration_s: 0.5, sharpness: 10.0}
 tank: {initial_j: 1.0, cap_j: null}
 simulation:

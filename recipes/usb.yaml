@@ -42,6 +42,10 @@ bos:
       condition: {kind: pose_reached, tolerance_m: 0.002, tolerance_rad: 0.05, max_speed_m_s: 0.01}
       baseline: {axis: xyz, relative_to: target, op: below, value_m: 0.002}
     timeout_s: 6.0
+    # no recover: the first BO, a pose move in free space (no contact is planned before it ends).
+    # There is no earlier BO to go back to (a recovery returns to an earlier one), and a move that
+    # times out met what the same move from the same start would meet again (the arm blocked, the
+    # pose out of reach). Every recovery below comes back here; a timeout then ends the run.
   - kind: establish_contact
     gains:  # Table I, BO2
       stiffness: [700, 700, 700, 50, 50, 50]
@@ -54,6 +58,14 @@ bos:
       learned: {model: establish_contact, threshold: 0.90, moving_average: 2}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.00015}
     timeout_s: 6.0
+    # no recover: a timeout here is a descent that never ended: the reference goes straight down
+    # 30 mm from the approach (20 mm past the believed surface) and no end came (no part
+    # below, or for the baseline a part higher than its threshold). Going back to move_to_pose
+    # repeats the same descent from the same pose onto the same part, which ends the same way; no
+    # disturbance of the shipped scenarios acts during it. An early (wrong) end is not this BO's
+    # failure but the next one's: the search then presses down from wherever the tool is (in the
+    # air it sinks onto the part) and, if it never meets the mouth, times out and goes back to
+    # move_to_pose (its recover).
   - kind: find_socket
     gains:  # Table I, BO3; z is force-controlled (K_z = 0), so it gets a damping floor
       stiffness: [450, 450, 0, 10, 10, 8]
@@ -73,6 +85,31 @@ bos:
       learned: {model: find_socket, threshold: 0.85, moving_average: 3}  # Table II
       baseline: {axis: z, relative_to: position, op: below, value_m: -0.00127}
     timeout_s: 40.0
+    # A search that times out goes back to the approach above the believed mouth (twice at most),
+    # then touches down and searches again from the believed pose, as the push-in BO after it does.
+    # Only the timeout: no_progress measures the depth the tip gains at full force, and a search
+    # presses on the flat at one height until it meets the mouth, so "no depth" is its normal
+    # state, not a stall. The timeout stays 40 s (the default protocol is unchanged): the spiral
+    # covers its 7 mm radius in pi R^2 / (pitch v) = 20.5 s and then circles at
+    # that radius, 8.8 s a turn, so 40 s is the whole spiral and 2.2 turns at its edge: a
+    # tool that is still on the spiral and has not met the mouth by then will not. A retry costs at
+    # most 6 + 6 + 40 s and three blends.
+    # The miss, from the physics of a push: 10-30 N for 0.1-0.3 s (up to 9 N s) against the
+    # 450 N/m x/y spring throws the plug centimetres off the spiral, and friction holds it where
+    # it lands: at T1 seed 1007 (29 N for 0.29 s, in the blend into the search) the plug went
+    # 46 mm off and came to rest 26 mm off the mouth, hooked over the housing's side (its tip
+    # 6 mm below the top face) and pressed against it by the spring (~12 N), for the whole 40 s
+    # while the spiral circled the mouth.
+    # Checked, not tuned, at the training positions T1-T5 only (push-search overrides, oracle):
+    # seeds 1000-1001 (pushes of 11-12 N for 0.13-0.15 s) 10 of 10 completed before and after,
+    # no search failed; seed 1007 (the strongest push drawn for seeds 1000-1029) 1 of 5 before
+    # and after: at T1-T4 the search times out, the recovery starts, and move_to_pose times out,
+    # its straight line from the hooked plug to the approach drags the plug into the housing's
+    # side (700 N/m x 26 mm ~ 18 N into the wall, whose friction holds against the ~8 N lift).
+    # The recovery is the right destination; the approach's path is what fails: a recovery that
+    # first lifts clear (not in this recipe's vocabulary yet) would free it. Left as found.
+    # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
+    recover: {back_to: move_to_pose, when: [timeout], max_tries: 2}
   - kind: plug
     gains:
       # Table I gives BO8 no stiffness. z is left to the force (K_z = 0, damped by the floor)
@@ -139,6 +176,10 @@ bos:
       condition: {kind: risen_above, height_m: 0.005}   # no Table II model: plug 5 mm out
       baseline: {axis: z, relative_to: position, op: above, value_m: 0.00109}
     timeout_s: 10.0
+    # no recover: the last BO, with the plug latched in the socket. Every earlier BO starts from
+    # outside it, and none pulls harder: move_to_pose's 700 N/m spring pulls at most ~17 N from the
+    # full depth (14 mm + the 10 mm offset) against unplug's own 30 N pulses. A timeout means the
+    # latch held the plug through ten pulses, which a retry of the same pulses would not change.
 blending: {duration_s: 0.5, sharpness: 10.0}
 tank: {initial_j: 1.0, cap_j: null}
 simulation:
