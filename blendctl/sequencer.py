@@ -358,7 +358,13 @@ class BOSequencer:
         }
         events.append(Event(EventKind.REFLEX, data))
 
-    def _context(self, state: RobotState) -> BOContext:
+    def _context(self, state: RobotState, dst: int | None = None) -> BOContext:
+        """Where BO ``dst`` starts from; a recovery into a move-to-pose first rises to its target's
+        height (``retreat_m``, :func:`~blendctl.control.bos.move_to_pose`)."""
+        bo = None if dst is None else self.slots[dst].bo
+        if self.recovering and isinstance(bo, rc.MoveToPose):
+            rise = float(self._goal[0][2]) + bo.offset_m[2] - float(state.position[2])
+            return BOContext(state.position, state.rotation, *self._goal, retreat_m=max(0.0, rise))
         return BOContext(state.position, state.rotation, *self._goal)
 
     def _begin_first(self, t_s: float, state: RobotState, tank_j: float, events: list[Event]) -> None:
@@ -463,7 +469,7 @@ class BOSequencer:
     ) -> None:
         """BO ``dst`` starts from where the tool is: a blend into it, or a hard switch to it now."""
         self.target = dst
-        self.slots[dst].start(t_s, self._context(state))
+        self.slots[dst].start(t_s, self._context(state, dst))
         if self._policy.blends:
             self.blend_start_s = t_s
             events.append(Event(EventKind.BLEND_START, {"src": self.current, "dst": dst}))

@@ -197,3 +197,31 @@ def test_compiled_references_are_their_numpy_transcription_bit_for_bit(process: 
                 beyond += bool(np.hypot(*(ref.position - ctx.start_position)[:2]) >= bo.max_radius_m * 0.999)
     if any(bo.kind.startswith("find_") for bo in recipe.bos):
         assert beyond > 0  # the branch beyond the spiral's radius was compared too
+
+
+def test_a_recovery_move_rises_straight_up_then_runs_the_line() -> None:
+    """Entered with ``retreat_m`` (a recovery), move-to-pose first rises straight up by that much
+    over RETREAT_S, holding x, y and the orientation, then runs the same line as from the risen
+    start; without it the reference is the line from the start (the paper's BO1)."""
+    from blendctl.control.bos import RETREAT_S, BOContext, move_to_pose
+    from blendctl.recipe import load_recipe, resolve_process
+
+    bo = load_recipe(resolve_process("usb")).bos[0]
+    start, goal, rot = np.array([0.43, 0.05, 0.03]), np.array([0.42, 0.08, 0.04]), np.eye(3)
+    plain = BOContext(start, rot, goal, rot)
+    rising = BOContext(start, rot, goal, rot, retreat_m=0.02)
+    risen = BOContext(start + np.array([0.0, 0.0, 0.02]), rot, goal, rot)
+    heights = []
+    for t in np.linspace(0.0, RETREAT_S, 21):
+        ref = move_to_pose(bo, float(t), rising)
+        np.testing.assert_array_equal(ref.position[:2], start[:2])
+        np.testing.assert_array_equal(ref.rotation, rot)
+        assert ref.velocity[0] == ref.velocity[1] == 0.0
+        heights.append(ref.position[2])
+    assert heights[0] == start[2] and np.all(np.diff(heights) >= 0.0)
+    assert heights[-1] == pytest.approx(start[2] + 0.02, abs=1e-12)
+    for t in (0.0, 0.7, 1.5, bo.duration_s, bo.duration_s + 1.0):
+        after, line = move_to_pose(bo, RETREAT_S + t, rising), move_to_pose(bo, t, risen)
+        np.testing.assert_allclose(after.position, line.position, atol=1e-12)
+        np.testing.assert_allclose(after.velocity, line.velocity, atol=1e-12)
+    np.testing.assert_allclose(move_to_pose(bo, 0.0, plain).position, start, atol=1e-12)

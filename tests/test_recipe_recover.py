@@ -87,3 +87,21 @@ def test_a_search_pushed_off_course_recovers_and_completes(tmp_path: Path) -> No
     (rec,) = [e for e in events if e["kind"] == EventKind.RECOVERY]
     assert (rec["from_bo"], rec["to_bo"], rec["reason"]) == ("find_hole", "move_to_pose", "bo_timeout")
     assert result.completed is True and result.recoveries == 1
+
+
+@pytest.mark.slow
+def test_a_plug_pushed_onto_the_housing_flank_is_lifted_clear_and_completes(tmp_path: Path) -> None:
+    """usb at T1, training seed 1007 (the push-search scenario's 29 N for 0.29 s): the push throws
+    the plug off the lead-in onto the flank of the housing, below its top face, and the search
+    times out. The recovery's move-to-pose first rises straight up to the approach height (a
+    straight line to the approach dragged the plug into the flank and timed out), then the
+    process completes (oracle switching)."""
+    recipe, text = load_with_overrides(recipes_dir() / "usb.yaml", PUSH_SEARCH)
+    log = tmp_path / "pushed.mcap"
+    result = run_trial(recipe, text, "T1", Method.ORACLE, 1007, log)
+    events = read_run(log).events
+    (rec,) = [e for e in events if e["kind"] == EventKind.RECOVERY]
+    assert (rec["from_bo"], rec["to_bo"], rec["reason"]) == ("find_socket", "move_to_pose", "bo_timeout")
+    ends = [e for e in events if e["kind"] == EventKind.BO_END and e["bo"] == "move_to_pose"]
+    assert len(ends) == 2 and ends[1]["cause"] == "pose_reached"
+    assert result.completed is True and result.recoveries == 1

@@ -37,6 +37,9 @@ class BOContext:
     """Believed execution position x_goal (3,) [m]."""
     goal_rotation: F64
     """Tool orientation of the execution position (3, 3)."""
+    retreat_m: float = 0.0
+    """Move-to-pose only: rise this far straight up before the line (a recovery's retreat, see
+    :func:`move_to_pose`) [m]; 0 for every BO a process reaches in order."""
     start_to_goal_rotvec: F64 = field(init=False)
     """Rotation vector of R_goal R_start^T [rad] (derived)."""
 
@@ -68,11 +71,39 @@ def _hold(ctx: BOContext, position: F64, wrench: F64, rotation: F64 | None = Non
     return Reference(position, ctx.goal_rotation if rotation is None else rotation, ZERO6, ZERO6, wrench)
 
 
+RETREAT_S = 1.0
+"""Time of a recovery's straight rise before its move-to-pose line [s]: a 1-3 cm rise at a peak
+speed of 1.9-5.6 cm/s (minimum jerk), slower than the 1 cm/s settling speed of pose_reached
+times the 3 s line would allow, and far below the 6 s timeout once added to the line's 3 s."""
+
+
 def move_to_pose(bo: rc.MoveToPose, t_s: float, ctx: BOContext) -> Reference:
-    """BO1: minimum-jerk line from the start to goal + offset, orientation slerped to the goal's."""
+    """BO1: minimum-jerk line from the start to goal + offset, orientation slerped to the goal's.
+
+    Entered by a recovery (``ctx.retreat_m`` > 0) it first rises straight up by ``retreat_m``
+    over :data:`RETREAT_S` (minimum jerk, the orientation held), then runs the line from there:
+    retract, then traverse, as a cell program leaves a part. A tool that failed beside the mouth
+    can rest below the part's top face, hooked over its side (a pushed plug 6 mm down the USB
+    housing's flank); the straight line to the approach drags it into that side, where friction
+    holds it until the move times out.
+    """
+    start = ctx.start_position
+    if ctx.retreat_m > 0.0:
+        if t_s < RETREAT_S:
+            s, ds, dds = min_jerk(t_s, RETREAT_S)
+            position = start.copy()
+            position[2] += ctx.retreat_m * s
+            twist = np.zeros(6)
+            twist[2] = ctx.retreat_m * ds
+            accel = np.zeros(6)
+            accel[2] = ctx.retreat_m * dds
+            return Reference(position, ctx.start_rotation, twist, accel, ZERO6)
+        t_s -= RETREAT_S
+        start = start.copy()
+        start[2] += ctx.retreat_m
     s, ds, dds = min_jerk(t_s, bo.duration_s)
     pose = kernels.line_reference(
-        ctx.start_position,
+        start,
         ctx.start_rotation,
         ctx.goal_position,
         *bo.offset_m,
