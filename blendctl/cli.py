@@ -525,6 +525,15 @@ def record(
     workers: Annotated[
         int, typer.Option("--workers", min=1, help="Worker processes, shared by all variants.")
     ] = min(2, os.cpu_count() or 1),
+    disturbed: Annotated[
+        bool,
+        typer.Option(
+            "--disturbed",
+            help="Push the tool (even attempts) or bump the fixture (odd ones) during every BO a "
+            "detector decides, from seeds 500 into the variant's block: runs that teach the "
+            "detectors what is not their event.",
+        ),
+    ] = False,
 ) -> None:
     """Record training runs with the delayed oracle.
 
@@ -585,7 +594,7 @@ def record(
             )
 
     with _handled(RESUMABLE, _writing(f"the recorded logs under {out_dir}")), progress:
-        summaries = record_variants(variants, runs, out_dir, workers, seed_start, report)
+        summaries = record_variants(variants, runs, out_dir, workers, seed_start, report, disturbed)
     table = Table(title=f"recorded under {escape(str(out_dir))}")
     for col in ("variant", "successes", "attempts", "failed", "kept from before", "seeds"):
         table.add_column(col)

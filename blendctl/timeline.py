@@ -32,7 +32,17 @@ from blendctl.recipe import Recipe, parse_recipe
 from blendctl.runlog import RunLog
 from blendctl.vocabulary import EventKind
 
-__all__ = ["BOSpan", "bo_timeline", "event_rows", "find_logs", "process_end_s", "run_dt_s", "run_recipe"]
+__all__ = [
+    "BOSpan",
+    "DisturbanceSpan",
+    "bo_timeline",
+    "disturbance_spans",
+    "event_rows",
+    "find_logs",
+    "process_end_s",
+    "run_dt_s",
+    "run_recipe",
+]
 
 
 @dataclass(frozen=True)
@@ -228,6 +238,48 @@ def event_rows(run: RunLog) -> list[dict[str, Any]]:
         why = None if why == kind else why  # a success's reason is "success"
         rows.append({"kind": kind, "t_s": ev.get("t_s"), "bo": named or current, "cause": why})
     return rows
+
+
+@dataclass(frozen=True)
+class DisturbanceSpan:
+    """One disturbance of a run (a push or a fixture shift), as its events place it.
+
+    Attributes:
+        what: ``push`` or ``fixture_shift``.
+        during: Label of the BO it was declared for.
+        start_s: Its ``disturbance`` event [s].
+        end_s: Its ``disturbance_end`` event [s]; the run's last step where the run ended first.
+    """
+
+    what: str
+    during: str
+    start_s: float
+    end_s: float
+
+
+def disturbance_spans(run: RunLog) -> list[DisturbanceSpan]:
+    """The run's disturbances in the order they started, from its ``disturbance`` and
+    ``disturbance_end`` events (the experimenter's record of when the cell was disturbed: a
+    push or a bump is something the person or rig doing it knows, not a robot's sensing).
+
+    Raises:
+        LogError: such an event without a finite ``t_s``.
+    """
+    starts: dict[int, tuple[str, str, float]] = {}
+    ends: dict[int, float] = {}
+    for i, ev in enumerate(run.events):
+        kind = _kind(ev)
+        index = ev.get("index")
+        if kind not in (EventKind.DISTURBANCE, EventKind.DISTURBANCE_END) or not isinstance(index, int):
+            continue
+        t = _time_s(run, i, ev)
+        if kind is EventKind.DISTURBANCE:
+            starts.setdefault(index, (str(ev.get("what", "")), str(ev.get("during", "")), t))
+        else:
+            ends.setdefault(index, t)
+    last = float(run.t_s[-1]) if run.n_steps else 0.0
+    spans = [DisturbanceSpan(w, d, t0, ends.get(k, last)) for k, (w, d, t0) in starts.items()]
+    return sorted(spans, key=lambda s: s.start_s)
 
 
 def process_end_s(run: RunLog) -> float | None:

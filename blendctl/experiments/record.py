@@ -21,6 +21,11 @@ atomically (:func:`blendctl.files.write_atomic`):
     OUT/VARIANT/.partial/                scratch of those writes, emptied at every start
     OUT/VARIANT/.lock                    an OS file lock, held while a record writes the folder
 
+Disturbed recordings (``disturbed=True``, ``blendctl record --disturbed``) teach the detectors
+what is not their event: attempt i is pushed (i even) or bumped (i odd), with seeds from
+:data:`DISTURBED_SEED_OFFSET` into the variant's block (:func:`disturbed_recipes`). They go to
+the same folders, told apart by their seeds and their logs' ``disturbance`` events.
+
 So an interrupted ``record`` (Ctrl-C, a killed process) run again keeps the finished runs, skips
 the noted failures, redoes the rest and counts nothing twice; a second ``record`` on the same
 folder stops with a clear error instead of racing.
@@ -43,6 +48,7 @@ from blendctl.experiments.backends import open_backend
 from blendctl.experiments.locks import folder_lock
 from blendctl.experiments.tasks import RunOutput, RunTask
 from blendctl.files import inside, parse_json, read_limited, write_atomic
+from blendctl.recipe.overrides import apply_overrides
 from blendctl.vocabulary import (
     EVALUATION_SEEDS,
     RECORD_DERIVED_BLOCKS_START,
@@ -63,6 +69,42 @@ FAILED_LOG = "failed.jsonl"
 MAX_FAILURES_BYTES = 64 << 20
 """Largest noted-failures file read [bytes]: one line of ~200 bytes per failed attempt."""
 PARTIAL_DIR = ".partial"
+
+DISTURBED_SEED_OFFSET = 500
+"""A disturbed recording's seeds start this far into the variant's block (``seed_block``): the
+undisturbed ones use its first ``MAX_ATTEMPTS_FACTOR * MAX_RUNS`` (120), so the two never share a
+world."""
+
+PUSHED_KINDS = ("establish_contact", "find_socket", "find_hole", "find_screw", "insert", "plug", "screw")
+"""BO kinds a disturbed recording pushes during: every BO a detector decides, and the screw's
+search (a push there reaches the screw-driving detector's first windows)."""
+BUMPED_KINDS = ("find_socket", "find_hole", "find_screw", "insert", "plug", "screw")
+"""BO kinds it bumps the fixture during: the searches and the insertions, as the scenarios do
+(a bump before contact only moves where the tool lands)."""
+PUSH = "{kind: push, during: %s, after_s: [0.1, 1.5], force_n: [10, 30], duration_s: [0.1, 0.3]}"
+"""One push: the ranges of the push scenarios (``blendctl.experiments.scenarios``)."""
+BUMP = "{kind: fixture_shift, during: %s, after_s: [0.1, 1.5], distance_m: [0.001, 0.002]}"
+"""One bump: the 1-2 mm of the shift scenarios."""
+
+
+def disturbed_recipes(recipe: rc.Recipe, text: str, source: str) -> tuple[str, str]:
+    """The recipe texts of a disturbed recording: ``(pushed, bumped)``.
+
+    Pushed: one push (:data:`PUSH`) during each BO of a :data:`PUSHED_KINDS` kind; bumped: one
+    fixture shift (:data:`BUMP`) during each BO of a :data:`BUMPED_KINDS` kind, all drawn from
+    the trial's seed like any declared disturbance.
+
+    Raises:
+        BlendctlError: the recipe has no BO to disturb.
+    """
+    out = []
+    for kinds, template in ((PUSHED_KINDS, PUSH), (BUMPED_KINDS, BUMP)):
+        labels = [bo.label for bo in recipe.bos if bo.kind in kinds]
+        if not labels:
+            raise BlendctlError(f"{recipe.name}: no BO of the kinds {', '.join(kinds)} to disturb")
+        listed = ", ".join(template % label for label in labels)
+        out.append(apply_overrides(text, [f"simulation.disturbances=[{listed}]"], source)[1])
+    return out[0], out[1]
 
 
 def seed_block(name: str) -> int:
@@ -182,12 +224,15 @@ class RecordSummary:
 class _Variant:
     """One variant's recording: its attempts, their outcomes (from the folder and from the pool)."""
 
-    def __init__(self, recipe: rc.Recipe, text: str, source: str, runs: int, start: int, out: Path) -> None:
+    def __init__(
+        self, recipe: rc.Recipe, texts: tuple[str, ...], source: str, runs: int, start: int, out: Path
+    ) -> None:
         self.name = recipe.name
         self.positions = list(recipe.positions.training)
         if not self.positions:
             raise BlendctlError(f"{recipe.name}: the recipe has no training positions to record at")
-        self.text, self.source = text, source
+        self.texts, self.source = texts, source
+        """Attempt i runs the recipe ``texts[i % len(texts)]``."""
         self.runs, self.start, self.limit = runs, start, MAX_ATTEMPTS_FACTOR * runs
         self.folder = inside(out, out / recipe.name, "--out")  # a safe file name: proven here
         self.outcomes: dict[int, bool] = {}
@@ -221,7 +266,13 @@ class _Variant:
     def task(self, i: int) -> RunTask:
         self.running.add(i)
         return RunTask(
-            self.name, self.position(i), RECORD_METHOD, self.start + i, self.text, self.source, None
+            self.name,
+            self.position(i),
+            RECORD_METHOD,
+            self.start + i,
+            self.texts[i % len(self.texts)],
+            self.source,
+            None,
         )
 
     def finish(self, task: RunTask, outcome: RunOutput | BaseException) -> str:
@@ -293,7 +344,9 @@ def _read_failures(path: Path) -> dict[tuple[str, int], dict[str, Any]]:
     return noted
 
 
-def _plan(variants: Sequence[str], runs: int, out: Path, seed_start: int | None) -> list[_Variant]:
+def _plan(
+    variants: Sequence[str], runs: int, out: Path, seed_start: int | None, disturbed: bool = False
+) -> list[_Variant]:
     if not 1 <= runs <= MAX_RUNS:
         raise BlendctlError(f"--runs must be 1-{MAX_RUNS}, got {runs}")
     if not variants:
@@ -309,8 +362,12 @@ def _plan(variants: Sequence[str], runs: int, out: Path, seed_start: int | None)
         except OSError as exc:
             raise BlendctlError(f"{path}: cannot read the recipe ({exc.strerror or exc})") from None
         start = seed_block(recipe.name) if seed_start is None else seed_start
+        texts: tuple[str, ...] = (text,)
+        if disturbed:
+            start += DISTURBED_SEED_OFFSET if seed_start is None else 0
+            texts = disturbed_recipes(recipe, text, path.name)
         check_seed_start(start, runs)
-        plans.append(_Variant(recipe, text, str(path), runs, start, out))
+        plans.append(_Variant(recipe, texts, str(path), runs, start, out))
     names = [p.name for p in plans]
     if len(set(names)) != len(names):
         raise BlendctlError(f"{', '.join(variants)} names a process (recipe name) twice; give each once")
@@ -324,6 +381,7 @@ def record_variants(
     workers: int,
     seed_start: int | None = None,
     progress: RecordProgress | None = None,
+    disturbed: bool = False,
 ) -> list[RecordSummary]:
     """Record ``runs`` successful delayed-oracle runs of each variant under ``out/<name>/``.
 
@@ -332,8 +390,10 @@ def record_variants(
         runs: Successes wanted per variant.
         out: Folder of the variants' folders (created).
         workers: Worker processes of the local pool, shared by all variants.
-        seed_start: First seed of every variant (``None``: each its own :func:`seed_block`).
+        seed_start: First seed of every variant (``None``: each its own :func:`seed_block`, plus
+            :data:`DISTURBED_SEED_OFFSET` when disturbed).
         progress: Called at the start and after each attempt.
+        disturbed: Push or bump every attempt (:func:`disturbed_recipes`).
 
     Raises:
         BlendctlError: A bad variant, seed start or run count, no training positions, another
@@ -342,7 +402,7 @@ def record_variants(
     """
     if workers < 1:
         raise BlendctlError(f"--workers must be at least 1, got {workers}")
-    plans = _plan(variants, runs, out, seed_start)
+    plans = _plan(variants, runs, out, seed_start, disturbed)
     for p in plans:
         try:
             (p.folder / PARTIAL_DIR).mkdir(parents=True, exist_ok=True)

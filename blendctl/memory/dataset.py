@@ -32,6 +32,13 @@ Which windows teach the event (decided here, counted per kind in every sidecar):
   mouth, bridging it, stuck -- and windows within ``near_s`` before the label -- on the
   chamfer edge, about to drop. These are the windows a detector that learned a place, not an
   event, fires on.
+* In a disturbed run (recorded with pushes or fixture shifts, ``blendctl record --disturbed``),
+  the windows ending while a disturbance acts or within
+  :data:`~blendctl.memory.label.DISTURBANCE_SETTLE_S` after it, before the label and not within
+  ``near_s`` of it, are hard negatives too (``hard_negative_disturbed``, half of the segment's
+  hard negatives): a push is not the event of any detector. A disturbance the label lies in or
+  just after (the push knocked the tool into the mouth) teaches nothing either way: those
+  windows are left out.
 
 Sampling: the budget is a few thousand window passes per model (each costs
 :data:`blendctl.memory.train.SECONDS_PER_WINDOW_PASS`), so windows are drawn per segment on a
@@ -40,8 +47,9 @@ segment, ``n_near`` more within ``near_s`` of the label, where the decision is m
 ``n_hard`` from the hard negatives.
 
 Runs: successful runs at training positions only (never A or B, never an evaluation seed
-1-10), at most :data:`MAX_RUNS_PER_MODEL` per model (paper: "below 40"), spread over
-processes and positions; the validation leaves one training position out at a time
+1-10), at most :data:`MAX_RUNS_PER_MODEL` undisturbed runs per model (paper: "below 40") and as
+many disturbed ones beside them, each set spread over processes and positions; the validation
+leaves one training position out at a time
 (:mod:`blendctl.memory.train`), so it always splits by run.
 """
 
@@ -56,11 +64,11 @@ import numpy as np
 
 from blendctl.errors import BlendctlError, LogError
 from blendctl.files import read_json
-from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
+from blendctl.memory.label import DISTURBANCE_SETTLE_S, ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
 from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog, read_run
-from blendctl.timeline import BOSpan, bo_timeline, find_logs, run_dt_s, run_recipe
+from blendctl.timeline import BOSpan, bo_timeline, disturbance_spans, find_logs, run_dt_s, run_recipe
 from blendctl.vocabulary import (
     EVALUATION_POSITIONS,
     EVALUATION_SEEDS,
@@ -149,6 +157,9 @@ class LabelledRun:
         dt_s: The log's control step [s] (:func:`blendctl.timeline.run_dt_s`).
         goal_uncertainty_m: How far the true goal may lie from the believed one, from the
             log's recipe: (xy radius, +- height) [m] (see :func:`augment_goal`).
+        disturbed: Sample ranges ``(first, last)`` of the run's disturbances, each from its
+            start to :data:`~blendctl.memory.label.DISTURBANCE_SETTLE_S` after its end (empty:
+            an undisturbed run).
     """
 
     path: Path
@@ -163,12 +174,18 @@ class LabelledRun:
     label_source: str
     dt_s: float
     goal_uncertainty_m: tuple[float, float] = (0.0, 0.0)
+    disturbed: tuple[tuple[int, int], ...] = ()
     _padded: list[np.ndarray] = field(default_factory=list, repr=False, compare=False)
 
     @property
     def name(self) -> str:
         """File name of the log (the run's identity in splits and summaries)."""
         return self.path.name
+
+    @property
+    def is_disturbed(self) -> bool:
+        """Whether the run was disturbed (a push or a fixture shift acted in it)."""
+        return bool(self.disturbed)
 
     def segments_for(self, model: str) -> list[Segment]:
         """This run's segments decided by ``model``."""
@@ -300,6 +317,14 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
             )
         )
     seed_text = meta.get("seed", "")
+    n = len(t_s)
+    disturbed = tuple(
+        (
+            int(np.searchsorted(t_s, d.start_s - half_dt)),
+            min(n - 1, int(np.searchsorted(t_s, d.end_s + DISTURBANCE_SETTLE_S - half_dt))),
+        )
+        for d in disturbance_spans(run)
+    )
     return LabelledRun(
         path=log,
         process=meta.get("process", ""),
@@ -313,6 +338,7 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         label_source=source,
         dt_s=dt_s,
         goal_uncertainty_m=goal_uncertainty(recipe),
+        disturbed=disturbed,
     )
 
 
@@ -371,6 +397,20 @@ def load_runs(folder: Path, note: Callable[[str], None] | None = None) -> list[L
 def select_runs(
     runs: Sequence[LabelledRun], model: str, seed: int, max_runs: int = MAX_RUNS_PER_MODEL
 ) -> list[LabelledRun]:
+    """At most ``max_runs`` undisturbed runs with a ``model`` segment and at most ``max_runs``
+    disturbed ones, each set spread over (process, position) (:func:`_spread`), sorted by name.
+
+    The disturbed runs come beside the undisturbed ones, not in their place: the paper's
+    count (below 40) is of runs that show the process, and the disturbed runs show what is not
+    its event.
+    """
+    clean = [r for r in runs if not r.is_disturbed]
+    disturbed = [r for r in runs if r.is_disturbed]
+    chosen = _spread(clean, model, seed, max_runs) + _spread(disturbed, model, seed, max_runs)
+    return sorted(chosen, key=lambda r: r.name)
+
+
+def _spread(runs: Sequence[LabelledRun], model: str, seed: int, max_runs: int) -> list[LabelledRun]:
     """At most ``max_runs`` runs with a ``model`` segment, spread over (process, position).
 
     Deterministic for ``seed``: runs are shuffled within each (process, position) group and
@@ -412,7 +452,14 @@ STILL_SPAN_S = 0.1
 PRESSED_N = 0.5
 """|f_ext| above this [N] is pressing (five times the force sensing's noise)."""
 
-WINDOW_KINDS = ("positive", "positive_on_arrival", "negative", "hard_negative_still", "hard_negative_edge")
+WINDOW_KINDS = (
+    "positive",
+    "positive_on_arrival",
+    "negative",
+    "hard_negative_still",
+    "hard_negative_edge",
+    "hard_negative_disturbed",
+)
 """What each drawn window is, as counted in the sidecars."""
 
 SHALLOW_ARRIVAL = "left_out_on_arrival_shallow"
@@ -471,23 +518,52 @@ def hard_negatives(
     return ends[still], ends[edge]
 
 
+def disturbed_ends(
+    run: LabelledRun, seg: Segment, near_s: float, dt_s: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(hard, ambiguous)`` window ends of ``seg`` (once current) in its run's disturbance
+    ranges: ``hard`` before the label and more than ``near_s`` before it (a push is not the
+    event), ``ambiguous`` those of a range the label lies in or within ``near_s`` after (the
+    event came with the push: left out)."""
+    near = round(near_s / dt_s)
+    hard: list[np.ndarray] = []
+    ambiguous: list[np.ndarray] = []
+    for first, last in run.disturbed:
+        ends = np.arange(max(first, seg.current), min(last, seg.end) + 1)
+        if first <= seg.label <= last + near:
+            ambiguous.append(ends)
+        else:
+            hard.append(ends[ends < seg.label - near])
+    empty = np.zeros(0, np.int64)
+    return (np.concatenate(hard) if hard else empty), (np.concatenate(ambiguous) if ambiguous else empty)
+
+
 def window_ends(
     run: LabelledRun, seg: Segment, rng: np.random.Generator, sampling: Sampling, dt_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sample indices at which the drawn windows of ``seg`` end (sorted), and each one's
-    kind (an index into :data:`WINDOW_KINDS`). Only windows ending once the BO is current."""
+    kind (an index into :data:`WINDOW_KINDS`). Only windows ending once the BO is current;
+    in a disturbed run half the hard negatives come from its disturbances, and none ends in a
+    disturbance that came with the event (:func:`disturbed_ends`)."""
     near = round(sampling.near_s / dt_s)
     lo = seg.current
     far = _grid(lo, seg.end, sampling.n_far, rng)
     decision = max(seg.label, lo)  # a BO done on arrival is decided as soon as it is current
     close = _grid(max(lo, decision - near), min(seg.end, decision + near), sampling.n_near, rng)
     still, edge = hard_negatives(run, seg, sampling.near_s, dt_s)
+    pushed, ambiguous = disturbed_ends(run, seg, sampling.near_s, dt_s) if run.disturbed else (still[:0],) * 2
     pool = np.concatenate((still, edge))
-    hard = rng.choice(pool, size=sampling.n_hard) if len(pool) and sampling.n_hard > 0 else pool[:0]
-    ends = np.sort(np.concatenate((far, close, hard)))
+    n_pushed = sampling.n_hard // 2 if len(pushed) else 0
+    n_pool = sampling.n_hard - n_pushed
+    hard = rng.choice(pool, size=n_pool) if len(pool) and n_pool > 0 else pool[:0]
+    hard_pushed = rng.choice(pushed, size=n_pushed) if n_pushed else pushed[:0]
+    ends = np.sort(np.concatenate((far, close, hard, hard_pushed)))
+    if len(ambiguous):
+        ends = ends[~np.isin(ends, ambiguous)]
     kinds = np.where(ends >= seg.label, 1 if seg.on_arrival else 0, 2)
     kinds = np.where(np.isin(ends, still) & (ends < seg.label), 3, kinds)
     kinds = np.where(np.isin(ends, edge) & (ends < seg.label), 4, kinds)
+    kinds = np.where(np.isin(ends, pushed) & (ends < seg.label), 5, kinds)
     return ends, kinds
 
 
@@ -574,5 +650,6 @@ def data_summary(runs: Sequence[LabelledRun]) -> dict[str, Any]:
         "positions": sorted({r.position for r in runs}),
         "seeds": sorted({r.seed for r in runs if r.seed is not None}),
         "methods": sorted({r.method for r in runs}),
+        "disturbed": sum(r.is_disturbed for r in runs),
         "label_source": sorted({r.label_source for r in runs}),
     }

@@ -66,6 +66,15 @@ crept the rest of the way); insert 32, 15 ms (all 14-17 ms late: the simulator f
 clutch torque and the stop of the descent seen about 9 ms after ``seated``). All 176: 84 %
 within 20 ms, 98 % within 50 ms. :func:`label_run` takes about 40 ms per log.
 
+Disturbed runs. A run recorded with disturbances (``blendctl record --disturbed``: a push on
+the tool or a bump of the fixture during a BO) holds, beside the event, the disturbance's own
+change: a push is a step in f_ext and a jolt of E_KE, often larger than the event. Its
+``disturbance`` and ``disturbance_end`` events say when it acted -- the experimenter knows when
+they pushed, so the labeller may too; it never reads what the simulator made of it. The samples
+from a disturbance's start to :data:`DISTURBANCE_SETTLE_S` after its end are left out of the
+change-point search (the rest is searched as one signal), so the break is the BO's event, not
+the push; an event inside that stretch is labelled where it ends.
+
 Labels are stored beside the log as ``<log>.labels.json`` (:func:`write_labels`, atomic);
 the log itself is never rewritten.
 """
@@ -86,7 +95,7 @@ import numpy as np
 from blendctl.errors import LogError
 from blendctl.files import MAX_JSON_BYTES, parse_json, read_limited, write_atomic
 from blendctl.runlog import RunLog
-from blendctl.timeline import BOSpan, bo_timeline, run_dt_s
+from blendctl.timeline import BOSpan, bo_timeline, disturbance_spans, run_dt_s
 from blendctl.vocabulary import MODEL_FOR_KIND, PQM_NAMES, EventKind
 
 __all__ = [
@@ -134,6 +143,12 @@ DECIMATION = 10
 
 DECIMATE_ABOVE = 2000
 """Windows longer than this are searched coarse first, then refined at full rate [samples]."""
+
+DISTURBANCE_SETTLE_S = 0.2
+"""A disturbance's samples are left out of the search until this long after it ended [s]: the
+tool, pushed aside at up to 0.3 m/s against the BOs' 300-700 N/m, comes back to rest in about
+0.1 s (critically damped at the arm's 2-4 kg effective mass: a time constant of 0.05-0.1 s);
+twice that is the margin."""
 
 LABELS_FORMAT = "blendctl-labels/1"
 """``format`` of a labels file."""
@@ -226,6 +241,7 @@ class RunLabels:
                 "arrival_drop_m": ARRIVAL_DROP_M,
                 "decimation": DECIMATION,
                 "decimate_above": DECIMATE_ABOVE,
+                "disturbance_settle_s": DISTURBANCE_SETTLE_S,
                 "ruptures": getattr(_ruptures(), "__version__", "unknown"),
             },
             "bos": bos,
@@ -368,10 +384,25 @@ def _height(run: RunLog, t_s: float, dt_s: float) -> float:
     return float(np.median(run.fields["pqm"][i0:i1, _HEIGHT]))
 
 
+def undisturbed(t_s: np.ndarray, i0: int, i1: int, spans: Sequence[tuple[float, float]]) -> np.ndarray:
+    """Sample indices in ``[i0, i1)`` outside every disturbance ``(start, end)`` stretch [s],
+    each extended by :data:`DISTURBANCE_SETTLE_S` after its end."""
+    idx = np.arange(i0, i1)
+    keep = np.ones(len(idx), dtype=bool)
+    for start_s, end_s in spans:
+        keep &= ~((t_s[idx] >= start_s) & (t_s[idx] < end_s + DISTURBANCE_SETTLE_S))
+    return idx[keep]
+
+
 def _label_segment(
-    run: RunLog, seg: _Segment, previous: BOLabel | None, dt_s: float
+    run: RunLog,
+    seg: _Segment,
+    previous: BOLabel | None,
+    dt_s: float,
+    disturbed: Sequence[tuple[float, float]] = (),
 ) -> tuple[float, float, str]:
-    """(label, search start, method) of one segment."""
+    """(label, search start, method) of one segment; ``disturbed``: the run's disturbance
+    stretches [s], left out of the search."""
     if seg.kind in ARRIVAL_KINDS and previous is not None and previous.kind == "establish_contact":
         touch_down = _height(run, previous.label_s, dt_s)
         if _height(run, seg.start_s, dt_s) < touch_down - ARRIVAL_DROP_M:
@@ -386,8 +417,11 @@ def _label_segment(
     if i_end - i0 < 2 * min_size:
         return seg.start_s, seg.start_s, "short_segment"
     cols = [_PQM_INDEX[c] for c in CHANNELS[seg.kind]]
-    b = change_point(run.fields["pqm"][i0:i_end][:, cols], min_size)
-    return float(t[i0 + b]), float(t[i0]), "change_point"
+    kept = undisturbed(t, i0, i_end, disturbed)
+    if len(kept) < 2 * min_size:  # disturbed nearly throughout: search it whole
+        kept = np.arange(i0, i_end)
+    b = change_point(run.fields["pqm"][kept][:, cols], min_size)
+    return float(t[kept[b]]), float(t[i0]), "change_point"
 
 
 def _sha256(path: Path) -> str:
@@ -425,9 +459,10 @@ def label_run(run: RunLog) -> RunLabels:
         with_model = ", ".join(sorted(CHANNELS))
         raise LogError(f"{where}: no BO with a Table II model ({with_model}) both became active and ended")
     dt_s = run_dt_s(run)
+    disturbed = [(d.start_s, d.end_s) for d in disturbance_spans(run)]
     labels: dict[int, BOLabel] = {}
     for seg in segs:
-        label_s, search_s, method = _label_segment(run, seg, labels.get(seg.index - 1), dt_s)
+        label_s, search_s, method = _label_segment(run, seg, labels.get(seg.index - 1), dt_s, disturbed)
         model = MODEL_FOR_KIND[seg.kind] or seg.kind  # CHANNELS holds only kinds with a model
         labels[seg.index] = BOLabel(
             seg.index, seg.kind, model, seg.start_s, seg.end_s, search_s, label_s, method, CHANNELS[seg.kind]

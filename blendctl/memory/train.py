@@ -294,6 +294,17 @@ class ReplayTotals:
             segments=tuple(data["segments"]),
         )
 
+    def part(self, disturbed: bool) -> ReplayTotals:
+        """The totals of the undisturbed (``False``) or the disturbed (``True``) runs' segments only."""
+        rows = [row for row in self.segments if bool(row.get("disturbed")) == disturbed]
+        return ReplayTotals.from_json(summarise_rows(rows))
+
+    def brief(self) -> dict[str, Any]:
+        """Segments, early fires, misses and the median delay: a table cell's worth."""
+        return {
+            k: self.to_json(segments=False)[k] for k in ("n_segments", "early", "misses", "delay_median_s")
+        }
+
     def to_json(self, segments: bool = True) -> dict[str, Any]:
         """The plain form, as :func:`summarise_rows` returns it (``segments=False``: without the rows)."""
         out: dict[str, Any] = {
@@ -343,6 +354,8 @@ class FoldReplay:
             "delay_median_s": r.delay_median_s,
             "delay_p95_s": r.delay_p95_s,
             "window_val_loss": self.window_val_loss,
+            "undisturbed": r.part(False).brief(),
+            "disturbed": r.part(True).brief(),
         }
 
 
@@ -488,6 +501,8 @@ class TrainingSummary:
                 "epoch": self.training.chosen_epoch,
                 "folds": [f.to_json() for f in self.folds],
                 "total": self.detector.to_json(segments=False),
+                "total_undisturbed": self.detector.part(False).to_json(segments=False),
+                "total_disturbed": self.detector.part(True).to_json(segments=False),
             },
             "detector": self.detector.to_json(),
             "n_parameters": self.n_parameters,
@@ -715,6 +730,7 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
                 {
                     "run": r.name,
                     "position": r.position,
+                    "disturbed": r.is_disturbed,
                     "index": s.index,
                     "on_arrival": s.on_arrival,
                     "threshold": s.threshold,
