@@ -26,11 +26,13 @@ from blendctl.memory.dataset import (
     LabelledRun,
     Sampling,
     TrainingDataError,
+    disturbed_ends,
     draw_windows,
     hard_negatives,
     load_runs,
     replay_ends,
     select_runs,
+    window_ends,
 )
 from blendctl.memory.detector import Detector, MovingAverageTrigger, first_fire
 from blendctl.memory.label import LABELLER, BOLabel, RunLabels, write_labels
@@ -45,6 +47,7 @@ from blendctl.memory.model import (
 )
 from blendctl.memory.train import (
     SECONDS_PER_WINDOW_PASS,
+    ReplayTotals,
     TrainConfig,
     detector_metrics,
     feature_stats,
@@ -578,3 +581,48 @@ def test_a_shallow_arrival_teaches_nothing(runs: list[LabelledRun]) -> None:
         _, y = draw_windows([deep], "establish_contact", np.random.default_rng(0), Sampling(4, 4, 0), counts)
         assert (len(y) == 8) is kept and counts.get(SHALLOW_ARRIVAL, 0) == (not kept)
     assert teaches(run, seg)  # a segment with its event in it always teaches
+
+
+@pytest.mark.slow
+def test_a_disturbance_before_the_event_gives_hard_negatives(runs: list[LabelledRun]) -> None:
+    """Windows ending in a push well before the label are hard negatives (half the hard ones);
+    a push the label lies in gives no window at all (the event may have come with it)."""
+    run = max(runs, key=lambda r: r.segments[0].label)  # current 1.5 s, label 2.0 s
+    seg = run.segments_for("establish_contact")[0]
+    early = _with(run, disturbed=((seg.current + 20, seg.current + 200),))
+    counts: dict[str, int] = {}
+    rng = np.random.default_rng(3)
+    sampling = Sampling(8, 8, 20, 0.1)
+    draw_windows([early], "establish_contact", rng, sampling, counts)
+    assert counts["hard_negative_disturbed"] >= 10
+    pushed, ambiguous = disturbed_ends(early, seg, sampling.near_s, early.dt_s)
+    assert len(pushed) == 181 and len(ambiguous) == 0
+    assert np.all(pushed < seg.label - 100)
+    # the label inside the disturbance: nothing drawn from it
+    around = _with(run, disturbed=((seg.label - 50, seg.label + 50),))
+    pushed, ambiguous = disturbed_ends(around, seg, sampling.near_s, around.dt_s)
+    assert len(pushed) == 0 and len(ambiguous) == 101
+    ends, _kinds = window_ends(around, seg, np.random.default_rng(4), sampling, around.dt_s)
+    assert not np.any((ends >= seg.label - 50) & (ends <= seg.label + 50))
+    # an undisturbed run draws exactly what it drew before disturbed runs existed
+    a = window_ends(run, seg, np.random.default_rng(5), sampling, run.dt_s)
+    b = window_ends(_with(run, disturbed=()), seg, np.random.default_rng(5), sampling, run.dt_s)
+    np.testing.assert_array_equal(a[0], b[0])
+
+
+@pytest.mark.slow
+def test_disturbed_runs_are_chosen_beside_the_undisturbed_ones(runs: list[LabelledRun]) -> None:
+    pushed = [_with(r, path=r.path.with_name("d-" + r.path.name), disturbed=((10, 20),)) for r in runs]
+    chosen = select_runs([*runs, *pushed], "establish_contact", seed=0, max_runs=3)
+    assert sum(r.is_disturbed for r in chosen) == 3 and sum(not r.is_disturbed for r in chosen) == 3
+
+
+@pytest.mark.slow
+def test_the_replay_is_split_into_undisturbed_and_disturbed_runs(runs: list[LabelledRun]) -> None:
+    torch.manual_seed(0)
+    model = BiLSTMDetector()
+    pushed = [_with(runs[0], path=runs[0].path.with_name("d.mcap"), disturbed=((10, 20),))]
+    totals = ReplayTotals.from_json(detector_metrics(model, [*runs, *pushed], "establish_contact"))
+    clean, disturbed = totals.part(False), totals.part(True)
+    assert clean.n_segments == len(runs) and disturbed.n_segments == 1
+    assert clean.early + disturbed.early == totals.early and clean.misses + disturbed.misses == totals.misses

@@ -300,3 +300,33 @@ def test_record_killed_mid_way_and_run_again_counts_nothing_twice(
     assert row[1:5] == [str(RUNS), str(total), str(total - RUNS), str(decided)]  # kept, not redone
     notes = (folder / "failed.jsonl").read_text().splitlines()
     assert len(notes) == len(set(notes)) == total - RUNS
+
+
+def test_a_disturbed_recording_pushes_or_bumps_every_bo_a_detector_decides() -> None:
+    """Every shipped process: the pushed recipe pushes once during each BO a detector decides
+    (and the screw's search), the bumped one shifts the fixture during each search and insertion;
+    both validate, and the disturbed seeds lie apart from the undisturbed ones."""
+    from blendctl.experiments.record import (
+        BUMPED_KINDS,
+        DISTURBED_SEED_OFFSET,
+        MAX_ATTEMPTS_FACTOR,
+        MAX_RUNS,
+        PUSHED_KINDS,
+        disturbed_recipes,
+    )
+    from blendctl.recipe import parse_recipe
+
+    assert DISTURBED_SEED_OFFSET >= MAX_ATTEMPTS_FACTOR * MAX_RUNS  # never an undisturbed run's world
+    assert DISTURBED_SEED_OFFSET + MAX_ATTEMPTS_FACTOR * MAX_RUNS <= SEED_BLOCK_SIZE
+    for path in sorted(recipes_dir().glob("*.yaml")):
+        recipe = load_recipe(path)
+        texts = disturbed_recipes(recipe, path.read_text(encoding="utf-8"), path.name)
+        assert len(texts) == (1 if recipe.name == "touch" else 2)
+        for text, kinds, what in zip(
+            texts, (PUSHED_KINDS, BUMPED_KINDS), ("push", "fixture_shift"), strict=False
+        ):
+            disturbed = parse_recipe(text, path.name)
+            declared = disturbed.simulation.disturbances
+            assert [d.kind for d in declared] == [what] * len(declared)
+            assert [d.during[0] for d in declared] == [b.label for b in recipe.bos if b.kind in kinds]
+            assert disturbed.bos == recipe.bos  # only the disturbances differ

@@ -87,24 +87,26 @@ BUMP = "{kind: fixture_shift, during: %s, after_s: [0.1, 1.5], distance_m: [0.00
 """One bump: the 1-2 mm of the shift scenarios."""
 
 
-def disturbed_recipes(recipe: rc.Recipe, text: str, source: str) -> tuple[str, str]:
-    """The recipe texts of a disturbed recording: ``(pushed, bumped)``.
+def disturbed_recipes(recipe: rc.Recipe, text: str, source: str) -> tuple[str, ...]:
+    """The recipe texts of a disturbed recording: ``(pushed, bumped)``, or ``(pushed,)`` for a
+    process without a search or an insertion (touch).
 
     Pushed: one push (:data:`PUSH`) during each BO of a :data:`PUSHED_KINDS` kind; bumped: one
     fixture shift (:data:`BUMP`) during each BO of a :data:`BUMPED_KINDS` kind, all drawn from
     the trial's seed like any declared disturbance.
 
     Raises:
-        BlendctlError: the recipe has no BO to disturb.
+        BlendctlError: the recipe has no BO to push during.
     """
     out = []
     for kinds, template in ((PUSHED_KINDS, PUSH), (BUMPED_KINDS, BUMP)):
         labels = [bo.label for bo in recipe.bos if bo.kind in kinds]
-        if not labels:
-            raise BlendctlError(f"{recipe.name}: no BO of the kinds {', '.join(kinds)} to disturb")
-        listed = ", ".join(template % label for label in labels)
-        out.append(apply_overrides(text, [f"simulation.disturbances=[{listed}]"], source)[1])
-    return out[0], out[1]
+        if labels:
+            listed = ", ".join(template % label for label in labels)
+            out.append(apply_overrides(text, [f"simulation.disturbances=[{listed}]"], source)[1])
+    if not out:
+        raise BlendctlError(f"{recipe.name}: no BO of the kinds {', '.join(PUSHED_KINDS)} to disturb")
+    return tuple(out)
 
 
 def seed_block(name: str) -> int:
