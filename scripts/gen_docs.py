@@ -212,7 +212,8 @@ def model_card(name: str, side: Mapping[str, Any], users: Sequence[str]) -> str:
         "position's runs, as the loop runs it (Table II's threshold and moving average). *Early*: a\n"
         "premature transition (the true end does not follow within 0.25 s); *before flag*: a fire a\n"
         "few ms before the simulator's flag; *missed*: the recorded segment ended before the detector\n"
-        "fired. Delays in ms.\n\n"
+        "fired. Delays in ms. The counts are over all held-out runs; the last column is the share of\n"
+        "the disturbed ones (pushed or bumped during their BOs; `-`: none).\n\n"
     )
     rows = [
         (
@@ -226,6 +227,7 @@ def model_card(name: str, side: Mapping[str, Any], users: Sequence[str]) -> str:
             f["misses"],
             _ms(f["delay_median_s"]),
             _ms(f["delay_p95_s"]),
+            _emd(f.get("disturbed"), delay=False),
         )
         for f in folds
     ]
@@ -241,6 +243,7 @@ def model_card(name: str, side: Mapping[str, Any], users: Sequence[str]) -> str:
             total["misses"],
             _ms(total["delay_median_s"]),
             _ms(total["delay_p95_s"]),
+            _emd(lopo.get("total_disturbed"), delay=False),
         )
     )
     out.append(
@@ -256,6 +259,7 @@ def model_card(name: str, side: Mapping[str, Any], users: Sequence[str]) -> str:
                 "missed",
                 "median",
                 "p95",
+                "disturbed: early / missed",
             ),
             rows,
         )
@@ -266,17 +270,23 @@ def model_card(name: str, side: Mapping[str, Any], users: Sequence[str]) -> str:
 # --- the tables inside hand-written pages ---------------------------------------------------------
 
 
-def lopo_by_position(sides: Mapping[str, Mapping[str, Any]]) -> str:
-    """Per model and held-out position: early fires / misses / median delay [ms]."""
+def _emd(cell: Mapping[str, Any] | None, delay: bool = True) -> str:
+    """``early / missed / median delay [ms]`` of a replay's totals (``-``: none replayed)."""
+    if not cell or not cell.get("n_segments"):
+        return "-"
+    text = f"{cell['early']} / {cell['misses']}"
+    return f"{text} / {_ms(cell['delay_median_s'])}" if delay else text
+
+
+def lopo_by_position(sides: Mapping[str, Mapping[str, Any]], part: str = "undisturbed") -> str:
+    """Per model and held-out position: early fires / misses / median delay [ms] of the
+    ``part`` (``undisturbed`` or ``disturbed``) held-out runs (a sidecar from before disturbed
+    runs holds only undisturbed ones: its fold totals)."""
     positions = sorted({f["held_out"] for s in sides.values() for f in s["lopo"]["folds"]})
     rows = []
     for name, side in sides.items():
-        by = {f["held_out"]: f for f in side["lopo"]["folds"]}
-        cells = [
-            f"{by[p]['early']} / {by[p]['misses']} / {_ms(by[p]['delay_median_s'])}" if p in by else "-"
-            for p in positions
-        ]
-        rows.append((f"[{name}](models/{name}.md)", *cells))
+        by = {f["held_out"]: f.get(part, f if part == "undisturbed" else None) for f in side["lopo"]["folds"]}
+        rows.append((f"[{name}](models/{name}.md)", *(_emd(by.get(p)) for p in positions)))
     return _table(("model", *(f"held out {p}" for p in positions)), rows)
 
 
@@ -284,29 +294,34 @@ def lopo_totals(sides: Mapping[str, Mapping[str, Any]]) -> str:
     """Per model: the replay of every run by the fold that never saw its position."""
     rows = []
     for name, side in sides.items():
-        t, train = side["lopo"]["total"], side["training"]
+        lopo, train = side["lopo"], side["training"]
+        t = lopo.get("total_undisturbed", lopo["total"])
+        d = lopo.get("total_disturbed")
+        runs = side["training_data"]["all"]
         rows.append(
             (
                 name,
-                side["training_data"]["all"]["n_runs"],
+                f"{runs['n_runs'] - runs.get('disturbed', 0)} + {runs.get('disturbed', 0)}",
                 f"{train['chosen_epoch']} of {train['epochs_run']}",
                 f"{t['n_segments']} ({t['on_arrival']})",
                 f"**{t['early']}**",
                 t["before_true_end"],
                 t["misses"],
                 f"{_ms(t['delay_median_s'])} / {_ms(t['delay_p95_s'])}",
+                f"{d['n_segments']}: **{d['early']}** / {d['misses']}" if d and d["n_segments"] else "-",
             )
         )
     return _table(
         (
             "model",
-            "runs",
+            "runs (+ disturbed)",
             "epoch",
             "segments (on arrival)",
             "early",
             "before flag",
             "missed",
             "delay median / p95 [ms]",
+            "disturbed: segments: early / missed",
         ),
         rows,
     )
@@ -434,6 +449,7 @@ BLOCKS: dict[str, Callable[[], str]] = {
     "readme-provenance": readme_provenance,
     "success-intervals": success_intervals,
     "lopo-positions": lambda: lopo_by_position(sidecars()),
+    "lopo-positions-disturbed": lambda: lopo_by_position(sidecars(), "disturbed"),
     "lopo-totals": lambda: lopo_totals(sidecars()),
     "scenarios": scenario_table,
     "speed": speed_table,
