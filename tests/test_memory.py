@@ -593,8 +593,14 @@ def test_a_disturbance_before_the_event_gives_hard_negatives(runs: list[Labelled
     counts: dict[str, int] = {}
     rng = np.random.default_rng(3)
     sampling = Sampling(8, 8, 20, 0.1)
-    draw_windows([early], "establish_contact", rng, sampling, counts)
+    _x, y = draw_windows([early], "establish_contact", rng, sampling, counts)
     assert counts["hard_negative_disturbed"] >= 10
+    # disturbed before its label: negatives only, none within near_s of the label
+    assert counts["disturbed_negatives_only"] == 1 and len(y) and not y.any()
+    # disturbed only after its event: positives as in any segment
+    late = _with(run, disturbed=((seg.label + 120, seg.label + 200),))
+    _x, y = draw_windows([late], "establish_contact", np.random.default_rng(3), sampling)
+    assert y.any() and not y.all()
     pushed, ambiguous = disturbed_ends(early, seg, sampling.near_s, early.dt_s)
     assert len(pushed) == 181 and len(ambiguous) == 0
     assert np.all(pushed < seg.label - 100)

@@ -36,9 +36,13 @@ Which windows teach the event (decided here, counted per kind in every sidecar):
   the windows ending while a disturbance acts or within
   :data:`~blendctl.memory.label.DISTURBANCE_SETTLE_S` after it, before the label and not within
   ``near_s`` of it, are hard negatives too (``hard_negative_disturbed``, half of the segment's
-  hard negatives): a push is not the event of any detector. A disturbance the label lies in or
-  just after (the push knocked the tool into the mouth) teaches nothing either way: those
-  windows are left out.
+  hard negatives): a push is not the event of any detector. A segment disturbed *before* its
+  label plus ``near_s`` teaches negatives only (windows ending more than ``near_s`` before the
+  label; counted as ``disturbed_negatives_only``): its label is the least sure one, because a
+  push can leave the tool where the signals changed for good (pushed off the lead-in, 2.5 s
+  before the plug found the socket, in the first labelling of the recorded runs), and a window
+  taught "found" there is exactly the fire a push must not cause. Its events are taught by the
+  undisturbed runs; a segment disturbed only after its event teaches both, as any other.
 
 Sampling: the budget is a few thousand window passes per model (each costs
 :data:`blendctl.memory.train.SECONDS_PER_WINDOW_PASS`), so windows are drawn per segment on a
@@ -463,6 +467,8 @@ WINDOW_KINDS = (
 """What each drawn window is, as counted in the sidecars."""
 
 SHALLOW_ARRIVAL = "left_out_on_arrival_shallow"
+NEGATIVES_ONLY = "disturbed_negatives_only"
+"""Count key of the disturbed segments that teach negatives only (see the module docstring)."""
 """Count key of the segments done on arrival too shallow to teach (see the module docstring)."""
 
 
@@ -538,6 +544,18 @@ def disturbed_ends(
     return (np.concatenate(hard) if hard else empty), (np.concatenate(ambiguous) if ambiguous else empty)
 
 
+def negatives_only(run: LabelledRun, seg: Segment, near_s: float, dt_s: float) -> bool:
+    """Whether ``seg`` teaches negatives only: a disturbance acted in it (once current, up to its
+    end) before its label plus ``near_s``, or it is a disturbed run's segment done on arrival (its
+    label rests on the previous BO's, which a push may have moved) (the module docstring says why)."""
+    if seg.on_arrival and run.disturbed:
+        return True
+    near = round(near_s / dt_s)
+    return any(
+        first <= min(seg.end, seg.label + near) and last >= seg.current for first, last in run.disturbed
+    )
+
+
 def window_ends(
     run: LabelledRun, seg: Segment, rng: np.random.Generator, sampling: Sampling, dt_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -560,6 +578,8 @@ def window_ends(
     ends = np.sort(np.concatenate((far, close, hard, hard_pushed)))
     if len(ambiguous):
         ends = ends[~np.isin(ends, ambiguous)]
+    if negatives_only(run, seg, sampling.near_s, dt_s):
+        ends = ends[ends < seg.label - near]
     kinds = np.where(ends >= seg.label, 1 if seg.on_arrival else 0, 2)
     kinds = np.where(np.isin(ends, still) & (ends < seg.label), 3, kinds)
     kinds = np.where(np.isin(ends, edge) & (ends < seg.label), 4, kinds)
@@ -623,6 +643,8 @@ def draw_windows(
                     counts[SHALLOW_ARRIVAL] = counts.get(SHALLOW_ARRIVAL, 0) + 1
                 continue
             ends, kinds = window_ends(r, s, rng, sampling, r.dt_s)
+            if counts is not None and r.disturbed and negatives_only(r, s, sampling.near_s, r.dt_s):
+                counts[NEGATIVES_ONLY] = counts.get(NEGATIVES_ONLY, 0) + 1
             w = r.windows(ends)
             xs.append(augment_goal(w, r.goal_uncertainty_m, rng) if augment else w)
             ys.append((ends >= s.label).astype(np.float32))
