@@ -49,7 +49,6 @@ SCENARIO_ROWS: tuple[tuple[str, str, str], ...] = (
     ("shift-insert-2mm", "on", "shift-insert-2mm"),
     ("push-insert", "on", "push-insert"),
     ("push-search", "on", "push-search"),
-    ("reflex-push-insert", "on", "reflex-push-insert"),
     ("reflex-push-large", "on", "reflex-push-large"),
     ("contact-and-screw", "on", "contact-and-screw"),
 )

@@ -134,10 +134,10 @@ def test_contact_and_screw_disturbs_establish_contact_before_its_shortest_end() 
         assert push_in.kind == "push" and tuple(push_in.force_n) == (10.0, 30.0)
 
 
-def test_the_campaign_script_runs_every_scenario_but_reflex_push_insert_by_default() -> None:
+def test_the_campaign_script_runs_every_scenario_by_default() -> None:
     text = SCRIPT.read_text(encoding="utf-8")
     default = text.split("names=(", 2)[2].split(")", 1)[0].split()
-    assert default == [n for n in scenarios.SCENARIOS if n != "reflex-push-insert"]
+    assert default == list(scenarios.SCENARIOS)
 
 
 def test_the_module_prints_a_scenarios_overrides_and_refuses_an_unknown_one() -> None:

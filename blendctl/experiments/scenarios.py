@@ -98,8 +98,6 @@ SCENARIOS: dict[str, tuple[str, ...]] = {
     "shift-insert-2mm": (_RECOVERY_ON, _shift(_INSERT, 0.002)),
     "push-search": (_RECOVERY_ON, _push(_SEARCH)),
     "push-insert": (_RECOVERY_ON, _push(_INSERT)),
-    # push-insert's pushes with the robot's collision reflex on at its defaults, so the two compare
-    "reflex-push-insert": (_RECOVERY_ON, _REFLEX_ON, _push(_INSERT)),
     # pushes a collision reflex trips on when nothing holds the tool (the docstring): 40-60 N
     # during the search, and again during the insertion
     "reflex-push-large": (
