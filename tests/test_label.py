@@ -241,3 +241,20 @@ def test_error_stats_by_hand() -> None:
     assert by["plug"].within_20ms == pytest.approx(1 / 3) and by["plug"].within_50ms == pytest.approx(2 / 3)
     assert by["all"].n == 4 and by["all"].median_ms == pytest.approx(20.0)
     assert error_stats([]) == []
+
+
+def test_a_disturbance_is_left_out_of_the_change_point_search() -> None:
+    """``undisturbed`` drops each disturbance's samples until DISTURBANCE_SETTLE_S after its end;
+    a step in the mean inside a left-out stretch puts the break at its end, where the search
+    takes up the signal again."""
+    from blendctl.memory.label import DISTURBANCE_SETTLE_S, change_point, undisturbed
+
+    t = np.arange(1000) * 1e-3
+    kept = undisturbed(t, 100, 900, [(0.3, 0.4)])
+    end = 0.4 + DISTURBANCE_SETTLE_S
+    assert kept[0] == 100 and kept[-1] == 899 and 299 in kept and 300 not in kept
+    assert set(range(100, 900)) - set(kept) == {k for k in range(300, 900) if t[k] < end}
+    signal = np.where(t >= 0.35, 1.0, 0.0)[:, None] + np.random.default_rng(0).normal(0, 0.05, (1000, 1))
+    b = change_point(signal[kept], 50)
+    assert t[kept[b]] == pytest.approx(end, abs=1.5e-3)
+    np.testing.assert_array_equal(undisturbed(t, 100, 900, []), np.arange(100, 900))

@@ -21,7 +21,9 @@ from blendctl.recipe import load_recipe, recipes_dir
 from blendctl.runlog import RunLog, RunLogWriter, read_run
 from blendctl.timeline import (
     BOSpan,
+    DisturbanceSpan,
     bo_timeline,
+    disturbance_spans,
     event_rows,
     find_logs,
     process_end_s,
@@ -241,3 +243,23 @@ def test_spans_of_a_real_run_agree_with_the_logged_weights(touch_run: RunLog) ->
     assert np.all(weights[i_current:i_end, 1] == 1.0)  # alone from its blend end on
     assert np.all(weights[i_end:] == 0.0)  # the last BO's end: the post-roll hold alone
     assert process_end_s(touch_run) == contact.end_s
+
+
+def test_disturbance_spans_pair_each_start_with_its_end(tmp_path: Path) -> None:
+    """In start order, each start with its own end (by index); one the run ended inside lasts to
+    the last step; a foreign event is ignored."""
+    events: list[Event] = [
+        (1.0, EventKind.DISTURBANCE, {"what": "push", "index": 1, "during": "find_socket"}),
+        (1.2, EventKind.DISTURBANCE_END, {"what": "push", "index": 1}),
+        (0.5, EventKind.DISTURBANCE, {"what": "fixture_shift", "index": 0, "during": "establish_contact"}),
+        (0.55, EventKind.DISTURBANCE_END, {"what": "fixture_shift", "index": 0}),
+        (9.0, EventKind.DISTURBANCE, {"what": "push", "index": 2, "during": "plug"}),
+        (3.0, EventKind.DISTURBANCE, {"what": "push", "index": "x"}),  # not an index
+    ]
+    run = _log(tmp_path / "disturbed.mcap", events)
+    assert disturbance_spans(run) == [
+        DisturbanceSpan("fixture_shift", "establish_contact", 0.5, 0.55),
+        DisturbanceSpan("push", "find_socket", 1.0, 1.2),
+        DisturbanceSpan("push", "plug", 9.0, 10.0),
+    ]
+    assert disturbance_spans(_log(tmp_path / "calm.mcap", [])) == []
