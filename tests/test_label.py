@@ -258,3 +258,18 @@ def test_a_disturbance_is_left_out_of_the_change_point_search() -> None:
     b = change_point(signal[kept], 50)
     assert t[kept[b]] == pytest.approx(end, abs=1.5e-3)
     np.testing.assert_array_equal(undisturbed(t, 100, 900, []), np.arange(100, 900))
+
+
+def test_a_search_is_labelled_only_within_its_reach_of_the_believed_goal() -> None:
+    """The reach is the spiral's radius plus the fixture's offset tolerance; no other BO has one."""
+    from blendctl.memory.label import search_reach_m
+
+    for name in ("usb", "peg-lt", "screw-small"):
+        recipe = load_recipe(recipes_dir() / f"{name}.yaml")
+        offset = recipe.simulation.randomisation.fixture_offset_m
+        for i, bo in enumerate(recipe.bos):
+            reach = search_reach_m(recipe, i)
+            if bo.kind in ("find_socket", "find_hole"):
+                assert reach == bo.max_radius_m + offset
+            else:
+                assert reach is None

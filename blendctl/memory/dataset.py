@@ -33,8 +33,8 @@ Which windows teach the event (decided here, counted per kind in every sidecar):
   chamfer edge, about to drop. These are the windows a detector that learned a place, not an
   event, fires on.
 * In a disturbed run (recorded with pushes or fixture shifts, ``blendctl record --disturbed``),
-  the windows ending while a disturbance acts or within
-  :data:`~blendctl.memory.label.DISTURBANCE_SETTLE_S` after it, before the label and not within
+  the windows ending while a disturbance acts or within :data:`AFTERMATH_S` after it (the tool
+  thrown off and coming to rest), before the label and not within
   ``near_s`` of it, are hard negatives too (``hard_negative_disturbed``, half of the segment's
   hard negatives): a push is not the event of any detector. A segment disturbed *before* its
   label plus ``near_s`` teaches negatives only (windows ending more than ``near_s`` before the
@@ -68,7 +68,7 @@ import numpy as np
 
 from blendctl.errors import BlendctlError, LogError
 from blendctl.files import read_json
-from blendctl.memory.label import DISTURBANCE_SETTLE_S, ON_ARRIVAL, BOLabel, labels_path
+from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
 from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog, read_run
@@ -82,6 +82,13 @@ from blendctl.vocabulary import (
     WINDOW,
     Outcome,
 )
+
+AFTERMATH_S = 1.0
+"""A disturbance's windows reach this long past its end [s]: the 0.5 s window, plus the time a
+pushed tool takes to come to rest where the push threw it (a search's 450 N/m against a 10-30 N
+push throws it up to 6 cm; off the USB housing's edge it then drops down its flank). Chosen by the
+leave-one-position-out replay at the training positions: with the labeller's 0.2 s instead, the
+find-socket detector fired 0.6-0.7 s after a push ended on 3 of 40 held-out disturbed runs."""
 
 MAX_RUNS_PER_MODEL = 40
 """Runs per model at most (paper Sec. III.A: "keeping the per-BO count below 40")."""
@@ -162,8 +169,7 @@ class LabelledRun:
         goal_uncertainty_m: How far the true goal may lie from the believed one, from the
             log's recipe: (xy radius, +- height) [m] (see :func:`augment_goal`).
         disturbed: Sample ranges ``(first, last)`` of the run's disturbances, each from its
-            start to :data:`~blendctl.memory.label.DISTURBANCE_SETTLE_S` after its end (empty:
-            an undisturbed run).
+            start to :data:`AFTERMATH_S` after its end (empty: an undisturbed run).
     """
 
     path: Path
@@ -325,7 +331,7 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
     disturbed = tuple(
         (
             int(np.searchsorted(t_s, d.start_s - half_dt)),
-            min(n - 1, int(np.searchsorted(t_s, d.end_s + DISTURBANCE_SETTLE_S - half_dt))),
+            min(n - 1, int(np.searchsorted(t_s, d.end_s + AFTERMATH_S - half_dt))),
         )
         for d in disturbance_spans(run)
     )

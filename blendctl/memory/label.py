@@ -75,6 +75,13 @@ from a disturbance's start to :data:`DISTURBANCE_SETTLE_S` after its end are lef
 change-point search (the rest is searched as one signal), so the break is the BO's event, not
 the push; an event inside that stretch is labelled where it ends.
 
+Out of reach. A search's event is the tool dropping into the mouth, and the mouth lies within
+the search's reach of the believed goal: the spiral's ``max_radius_m`` plus the fixture's offset
+tolerance (``simulation.randomisation.fixture_offset_m``). A drop farther out is no find -- a
+plug pushed 26 mm off the socket drops 6 mm down the housing's flank, as deep as a find -- so the
+samples where the tip is farther than that from the believed goal in xy (the PQMs' x~_dist, what
+the robot knows) are left out of a search BO's change-point search too.
+
 Labels are stored beside the log as ``<log>.labels.json`` (:func:`write_labels`, atomic);
 the log itself is never rewritten.
 """
@@ -94,8 +101,9 @@ import numpy as np
 
 from blendctl.errors import LogError
 from blendctl.files import MAX_JSON_BYTES, parse_json, read_limited, write_atomic
+from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog
-from blendctl.timeline import BOSpan, bo_timeline, disturbance_spans, run_dt_s
+from blendctl.timeline import BOSpan, bo_timeline, disturbance_spans, run_dt_s, run_recipe
 from blendctl.vocabulary import MODEL_FOR_KIND, PQM_NAMES, EventKind
 
 __all__ = [
@@ -242,6 +250,7 @@ class RunLabels:
                 "decimation": DECIMATION,
                 "decimate_above": DECIMATE_ABOVE,
                 "disturbance_settle_s": DISTURBANCE_SETTLE_S,
+                "search_reach": "max_radius_m + fixture_offset_m",
                 "ruptures": getattr(_ruptures(), "__version__", "unknown"),
             },
             "bos": bos,
@@ -394,15 +403,27 @@ def undisturbed(t_s: np.ndarray, i0: int, i1: int, spans: Sequence[tuple[float, 
     return idx[keep]
 
 
+def search_reach_m(recipe: Recipe, index: int) -> float | None:
+    """How far from the believed goal in xy a search BO's event can lie [m] (the module
+    docstring's "out of reach"), ``None`` for a BO that is no spiral search."""
+    bo = recipe.bos[index]
+    radius = getattr(bo, "max_radius_m", None)
+    if bo.kind not in ARRIVAL_KINDS or radius is None:
+        return None
+    return float(radius) + recipe.simulation.randomisation.fixture_offset_m
+
+
 def _label_segment(
     run: RunLog,
     seg: _Segment,
     previous: BOLabel | None,
     dt_s: float,
     disturbed: Sequence[tuple[float, float]] = (),
+    reach_m: float | None = None,
 ) -> tuple[float, float, str]:
     """(label, search start, method) of one segment; ``disturbed``: the run's disturbance
-    stretches [s], left out of the search."""
+    stretches [s], left out of the search, as the samples farther than ``reach_m`` from the
+    believed goal in xy are."""
     if seg.kind in ARRIVAL_KINDS and previous is not None and previous.kind == "establish_contact":
         touch_down = _height(run, previous.label_s, dt_s)
         if _height(run, seg.start_s, dt_s) < touch_down - ARRIVAL_DROP_M:
@@ -418,7 +439,11 @@ def _label_segment(
         return seg.start_s, seg.start_s, "short_segment"
     cols = [_PQM_INDEX[c] for c in CHANNELS[seg.kind]]
     kept = undisturbed(t, i0, i_end, disturbed)
-    if len(kept) < 2 * min_size:  # disturbed nearly throughout: search it whole
+    if reach_m is not None:
+        pqm = run.fields["pqm"]
+        off = np.hypot(pqm[kept, _PQM_INDEX["dist_x"]], pqm[kept, _PQM_INDEX["dist_y"]])
+        kept = kept[off <= reach_m]
+    if len(kept) < 2 * min_size:  # disturbed or out of reach nearly throughout: search it whole
         kept = np.arange(i0, i_end)
     b = change_point(run.fields["pqm"][kept][:, cols], min_size)
     return float(t[kept[b]]), float(t[i0]), "change_point"
@@ -460,9 +485,13 @@ def label_run(run: RunLog) -> RunLabels:
         raise LogError(f"{where}: no BO with a Table II model ({with_model}) both became active and ended")
     dt_s = run_dt_s(run)
     disturbed = [(d.start_s, d.end_s) for d in disturbance_spans(run)]
+    recipe = run_recipe(run)
     labels: dict[int, BOLabel] = {}
     for seg in segs:
-        label_s, search_s, method = _label_segment(run, seg, labels.get(seg.index - 1), dt_s, disturbed)
+        reach = search_reach_m(recipe, seg.index)
+        label_s, search_s, method = _label_segment(
+            run, seg, labels.get(seg.index - 1), dt_s, disturbed, reach
+        )
         model = MODEL_FOR_KIND[seg.kind] or seg.kind  # CHANNELS holds only kinds with a model
         labels[seg.index] = BOLabel(
             seg.index, seg.kind, model, seg.start_s, seg.end_s, search_s, label_s, method, CHANNELS[seg.kind]
