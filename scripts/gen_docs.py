@@ -358,12 +358,15 @@ def scenario_table(results: Path = RESULTS) -> str:
         for i, method in enumerate(METHODS):
             mine = [c for c in cells if c["method"] == method]
             n = sum(int(c["n"]) for c in mine)
+            name = f"`{label}`" if i == 0 else ""
+            if n == 0:  # a method the scenario's campaign did not run
+                rows.append((name, method, "not run", "", "", ""))
+                continue
             strict = sum(int(c["strict"]) for c in mine)
             completed = sum(int(c["completed"]) for c in mine)
             rec = sum(float(c["recoveries_per_run"]) * int(c["n"]) for c in mine) / n
             cycle_w = [(float(c["cycle_s"]), int(c["completed"])) for c in mine if c["cycle_s"]]
             cycle = sum(v * w for v, w in cycle_w) / sum(w for _, w in cycle_w)
-            name = f"`{label}`" if i == 0 else ""
             done = "= strict" if recovery == "off" else _wilson(completed, n)
             rows.append((name, method, _wilson(strict, n), done, f"{rec:.2f}", f"{cycle:.2f}"))
     return _table(("scenario", "method", "strict", "completed", "recoveries/run", "cycle [s]"), rows)
