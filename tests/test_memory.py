@@ -26,6 +26,7 @@ from blendctl.memory.dataset import (
     LabelledRun,
     Sampling,
     TrainingDataError,
+    aftermath_s,
     disturbed_ends,
     draw_windows,
     hard_negatives,
@@ -589,7 +590,7 @@ def test_a_disturbance_before_the_event_gives_hard_negatives(runs: list[Labelled
     a push the label lies in gives no window at all (the event may have come with it)."""
     run = max(runs, key=lambda r: r.segments[0].label)  # current 1.5 s, label 2.0 s
     seg = run.segments_for("establish_contact")[0]
-    early = _with(run, disturbed=((seg.current + 20, seg.current + 200),))
+    early = _with(run, disturbed=((seg.current + 20, seg.current + 150),))
     counts: dict[str, int] = {}
     rng = np.random.default_rng(3)
     sampling = Sampling(8, 8, 20, 0.1)
@@ -598,18 +599,19 @@ def test_a_disturbance_before_the_event_gives_hard_negatives(runs: list[Labelled
     # disturbed before its label: negatives only, none within near_s of the label
     assert counts["disturbed_negatives_only"] == 1 and len(y) and not y.any()
     # disturbed only after its event: positives as in any segment
-    late = _with(run, disturbed=((seg.label + 120, seg.label + 200),))
+    late = _with(run, disturbed=((seg.label + 120, seg.label + 150),))
     _x, y = draw_windows([late], "establish_contact", np.random.default_rng(3), sampling)
     assert y.any() and not y.all()
     pushed, ambiguous = disturbed_ends(early, seg, sampling.near_s, early.dt_s)
-    assert len(pushed) == 181 and len(ambiguous) == 0
+    after = round(aftermath_s("establish_contact") / early.dt_s)  # the windows reach past its end
+    assert len(pushed) == 131 + after and len(ambiguous) == 0
     assert np.all(pushed < seg.label - 100)
     # the label inside the disturbance: nothing drawn from it
     around = _with(run, disturbed=((seg.label - 50, seg.label + 50),))
     pushed, ambiguous = disturbed_ends(around, seg, sampling.near_s, around.dt_s)
-    assert len(pushed) == 0 and len(ambiguous) == 101
+    assert len(pushed) == 0 and len(ambiguous) == min(101 + after, seg.end - seg.label + 51)
     ends, _kinds = window_ends(around, seg, np.random.default_rng(4), sampling, around.dt_s)
-    assert not np.any((ends >= seg.label - 50) & (ends <= seg.label + 50))
+    assert not np.any(ends >= seg.label - 50)
     # an undisturbed run draws exactly what it drew before disturbed runs existed
     a = window_ends(run, seg, np.random.default_rng(5), sampling, run.dt_s)
     b = window_ends(_with(run, disturbed=()), seg, np.random.default_rng(5), sampling, run.dt_s)

@@ -33,8 +33,8 @@ Which windows teach the event (decided here, counted per kind in every sidecar):
   chamfer edge, about to drop. These are the windows a detector that learned a place, not an
   event, fires on.
 * In a disturbed run (recorded with pushes or fixture shifts, ``blendctl record --disturbed``),
-  the windows ending while a disturbance acts or within :data:`AFTERMATH_S` after it (the tool
-  thrown off and coming to rest), before the label and not within
+  the windows ending while a disturbance acts or within the model's :func:`aftermath_s` after it
+  (the tool thrown off and coming to rest), before the label and not within
   ``near_s`` of it, are hard negatives too (``hard_negative_disturbed``, half of the segment's
   hard negatives): a push is not the event of any detector. A segment disturbed *before* its
   label plus ``near_s`` teaches negatives only (windows ending more than ``near_s`` before the
@@ -83,12 +83,24 @@ from blendctl.vocabulary import (
     Outcome,
 )
 
-AFTERMATH_S = 1.0
-"""A disturbance's windows reach this long past its end [s]: the 0.5 s window, plus the time a
-pushed tool takes to come to rest where the push threw it (a search's 450 N/m against a 10-30 N
-push throws it up to 6 cm; off the USB housing's edge it then drops down its flank). Chosen by the
-leave-one-position-out replay at the training positions: with the labeller's 0.2 s instead, the
-find-socket detector fired 0.6-0.7 s after a push ended on 3 of 40 held-out disturbed runs."""
+AFTERMATH_S: dict[str, float] = {"find_socket": 1.0}
+"""Per model, how long past a disturbance's end its windows count as the disturbance's [s]
+(others: :data:`DEFAULT_AFTERMATH_S`): the 0.5 s window plus the time a pushed tool takes to come
+to rest where the push threw it. Chosen per model by the leave-one-position-out replay at the
+training positions, from 0.2 s (the labeller's settle) and 1.0 s: a search's 450 N/m against a
+10-30 N push throws the plug up to 6 cm, and off the USB housing's edge it then drops down its
+flank, as deep as a find; with 0.2 s the find-socket detector fired 0.6-0.7 s after a push on 5
+of 40 held-out disturbed runs (0 with 1.0 s). With 1.0 s the find-hole detector missed 29 of 40
+undisturbed held-out segments (5 with 0.2 s, no early fire either way)."""
+
+DEFAULT_AFTERMATH_S = 0.2
+""":data:`AFTERMATH_S` of the models it does not name [s]."""
+
+
+def aftermath_s(model: str) -> float:
+    """How long past a disturbance's end the windows of ``model`` count as the disturbance's [s]."""
+    return AFTERMATH_S.get(model, DEFAULT_AFTERMATH_S)
+
 
 MAX_RUNS_PER_MODEL = 40
 """Runs per model at most (paper Sec. III.A: "keeping the per-BO count below 40")."""
@@ -169,7 +181,8 @@ class LabelledRun:
         goal_uncertainty_m: How far the true goal may lie from the believed one, from the
             log's recipe: (xy radius, +- height) [m] (see :func:`augment_goal`).
         disturbed: Sample ranges ``(first, last)`` of the run's disturbances, each from its
-            start to :data:`AFTERMATH_S` after its end (empty: an undisturbed run).
+            start to its end (empty: an undisturbed run); a model's windows count as the
+            disturbance's until :func:`aftermath_s` later.
     """
 
     path: Path
@@ -331,7 +344,7 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
     disturbed = tuple(
         (
             int(np.searchsorted(t_s, d.start_s - half_dt)),
-            min(n - 1, int(np.searchsorted(t_s, d.end_s + AFTERMATH_S - half_dt))),
+            min(n - 1, int(np.searchsorted(t_s, d.end_s - half_dt))),
         )
         for d in disturbance_spans(run)
     )
@@ -538,9 +551,11 @@ def disturbed_ends(
     event), ``ambiguous`` those of a range the label lies in or within ``near_s`` after (the
     event came with the push: left out)."""
     near = round(near_s / dt_s)
+    after = round(aftermath_s(seg.model) / dt_s)
     hard: list[np.ndarray] = []
     ambiguous: list[np.ndarray] = []
-    for first, last in run.disturbed:
+    for first, end in run.disturbed:
+        last = end + after
         ends = np.arange(max(first, seg.current), min(last, seg.end) + 1)
         if first <= seg.label <= last + near:
             ambiguous.append(ends)
@@ -557,8 +572,9 @@ def negatives_only(run: LabelledRun, seg: Segment, near_s: float, dt_s: float) -
     if seg.on_arrival and run.disturbed:
         return True
     near = round(near_s / dt_s)
+    after = round(aftermath_s(seg.model) / dt_s)
     return any(
-        first <= min(seg.end, seg.label + near) and last >= seg.current for first, last in run.disturbed
+        first <= min(seg.end, seg.label + near) and end + after >= seg.current for first, end in run.disturbed
     )
 
 
