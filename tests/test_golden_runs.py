@@ -21,8 +21,8 @@ and those libraries' versions), and
   periods.
 
 After a change that is *meant* to change what a run computes, regenerate this platform's record
-(the others are then stale: remove them, or regenerate each on its machine) and say why in the
-commit:
+(the others are then stale: remove them, or the changed trials from them, or regenerate each on
+its machine) and say why in the commit:
 
     BLENDCTL_REGEN_GOLDEN=1 python -m pytest tests/test_golden_runs.py
 """
@@ -178,9 +178,10 @@ def test_run_matches_this_platforms_record(
     position: str, method: Method, seed: int, runs: dict[str, Any], golden: dict[str, dict[str, Any]]
 ) -> None:
     key = platform_key()
-    if REGEN or key not in golden:
-        pytest.skip(f"no golden record for {key!r}: BLENDCTL_REGEN_GOLDEN=1 writes one")
-    got, want = runs[trial_id(position, method, seed)], golden[key][trial_id(position, method, seed)]
+    trial = trial_id(position, method, seed)
+    if REGEN or trial not in golden.get(key, {}):
+        pytest.skip(f"no golden record of {trial} for {key!r}: BLENDCTL_REGEN_GOLDEN=1 writes one")
+    got, want = runs[trial], golden[key][trial]
     assert got["n_steps"] == want["n_steps"]
     assert got["steps_sha256"] == want["steps_sha256"], "a /step field changed"
     assert got["events"] == want["events"]
@@ -191,9 +192,12 @@ def test_run_matches_this_platforms_record(
 def test_run_agrees_with_every_platforms_record(
     position: str, method: Method, seed: int, runs: dict[str, Any], golden: dict[str, dict[str, Any]]
 ) -> None:
-    got = runs[trial_id(position, method, seed)]
-    for name, record in golden.items():
-        assert_agrees(got, record[trial_id(position, method, seed)], name)
+    trial = trial_id(position, method, seed)
+    got = runs[trial]
+    held = {name: record[trial] for name, record in golden.items() if trial in record}
+    assert held, f"no platform's record holds {trial}"
+    for name, record in held.items():  # a platform's record made before a trial changed lacks it
+        assert_agrees(got, record, name)
 
 
 def test_a_moved_event_or_another_outcome_disagrees(runs: dict[str, Any]) -> None:
