@@ -293,8 +293,10 @@ def test_a_model_card_follows_its_sidecar() -> None:
     gen = _gen_docs()
     side = gen.sidecars()["find_hole"]
     card = gen.model_card("find_hole", side, [])
-    misses = side["lopo"]["total"]["misses"]
-    assert f"| **all** |  |  | 40 | {side['lopo']['total']['on_arrival']} | **0** | 0 | {misses} |" in card
+    t = side["lopo"]["total"]
+    misses = t["misses"]
+    row = f"| **all** |  |  | {t['n_segments']} | {t['on_arrival']} | **{t['early']}** | {t['before_true_end']} | {misses} |"
+    assert row in card
     side["lopo"]["total"]["misses"] = misses + 1
     assert gen.model_card("find_hole", side, []) != card
 
