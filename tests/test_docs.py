@@ -295,7 +295,8 @@ def test_a_model_card_follows_its_sidecar() -> None:
     card = gen.model_card("find_hole", side, [])
     t = side["lopo"]["total"]
     misses = t["misses"]
-    row = f"| **all** |  |  | {t['n_segments']} | {t['on_arrival']} | **{t['early']}** | {t['before_true_end']} | {misses} |"
+    counts = f"{t['n_segments']} | {t['on_arrival']} | **{t['early']}** | {t['before_true_end']} | {misses}"
+    row = f"| **all** |  |  | {counts} |"
     assert row in card
     side["lopo"]["total"]["misses"] = misses + 1
     assert gen.model_card("find_hole", side, []) != card
