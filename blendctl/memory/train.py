@@ -20,17 +20,18 @@ learning rate 1e-3, at most 100 epochs. The input transform (:mod:`blendctl.memo
 is part of the model; its input statistics are those of the transformed features over the
 job's training windows.
 
-Time budget. Training all six models must fit 15 minutes on this 2-core machine: each model
-gets ``budget_s`` of wall time on ``workers`` processes (one torch thread each; the jobs of all
-models share one pool, the largest first). The budget is converted to *window passes* with the
-measured cost of one (:data:`SECONDS_PER_WINDOW_PASS`, forward and backward, batch 16, one
-thread; a forward-only pass for validation and replay costs :data:`FORWARD_FRACTION` of it):
-the replays (every :data:`EVAL_EVERY` epochs) and validation are reserved first, and the rest
-sizes the windows per segment for :data:`TARGET_EPOCHS` epochs. Counting passes rather than
-seconds keeps training deterministic for a seed: on a loaded machine it takes longer, it does
-not change. A model with stride N (:mod:`blendctl.memory.model`) runs its LSTM over 500 / N
-steps, and a pass costs that fraction of a full one (:func:`pass_cost_s`), so the same budget
-buys it about N times the windows.
+Time budget. Each model gets ``budget_s`` of wall time on ``workers`` processes (one torch
+thread each; the jobs of all models share one pool, the largest first). The budget is converted
+to *window passes* with the measured cost of one (:data:`SECONDS_PER_WINDOW_PASS`, forward and
+backward, batch 16, one thread; a forward-only pass for validation and replay costs
+:data:`FORWARD_FRACTION` of it): the replays (every :data:`EVAL_EVERY` epochs) and validation
+are reserved first, and the rest sizes the windows per segment for :data:`TARGET_EPOCHS` epochs
+(never fewer than :data:`MIN_WINDOWS_PER_SEGMENT`: with the disturbed runs beside the
+undisturbed ones the floor holds, and training takes longer than the budget). Counting passes
+rather than seconds keeps training deterministic for a seed: on a loaded machine it takes
+longer, it does not change. A model with stride N (:mod:`blendctl.memory.model`) runs its LSTM
+over 500 / N steps, and a pass costs that fraction of a full one (:func:`pass_cost_s`), so the
+same budget buys it about N times the windows.
 
 Measured on this 2-core machine (torch 2.13 CPU; forward + backward + Adam step of 500 x 32
 windows, per window, median of 6 interleaved repeats):
