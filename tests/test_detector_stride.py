@@ -129,9 +129,9 @@ def test_a_sidecar_without_stride_loads_as_stride_one(tmp_path: Path) -> None:
     path.write_text(json.dumps(side))
     loaded, _ = load_model(tmp_path / "find_socket")
     assert loaded.stride == 1
-    for name in MODEL_NAMES:  # the shipped models predate the option
+    for name in MODEL_NAMES:  # the shipped models are stride 1 (said, or from before the option)
         shipped_side = json.loads(model_paths(MODELS / name)[1].read_text())
-        assert "stride" not in shipped_side
+        assert shipped_side.get("stride", 1) == 1
         assert load_model(MODELS / name)[0].stride == 1
 
 
