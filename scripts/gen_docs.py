@@ -54,7 +54,7 @@ SCENARIO_ROWS: tuple[tuple[str, str, str], ...] = (
 )
 """The scenario table's rows: label, recovery, folder under docs/results ("" = the default)."""
 
-SCENARIO_PENDING: frozenset[str] = frozenset({"reflex-push-large", "contact-and-screw"})
+SCENARIO_PENDING: frozenset[str] = frozenset()
 """Folders of scenarios defined before their reports are built (``scripts/scenarios.sh NAME``): their
 rows are left out of the tables while ``docs/results/scenario-NAME`` does not exist. Any other
 missing folder is an error, as before. Drop a name here once its report is committed."""
