@@ -102,12 +102,12 @@ bos:
     # while the spiral circled the mouth.
     # Checked, not tuned, at the training positions T1-T5 only (push-search overrides, oracle):
     # seeds 1000-1001 (pushes of 11-12 N for 0.13-0.15 s) 10 of 10 completed before and after,
-    # no search failed; seed 1007 (the strongest push drawn for seeds 1000-1029) 1 of 5 before
-    # and after: at T1-T4 the search times out, the recovery starts, and move_to_pose times out,
-    # its straight line from the hooked plug to the approach drags the plug into the housing's
-    # side (700 N/m x 26 mm ~ 18 N into the wall, whose friction holds against the ~8 N lift).
-    # The recovery is the right destination; the approach's path is what fails: a recovery that
-    # first lifts clear (not in this recipe's vocabulary yet) would free it. Left as found.
+    # no search failed; seed 1007 (the strongest push drawn for seeds 1000-1029) 1 of 5 before:
+    # at T1-T4 the search timed out, the recovery started, and move_to_pose timed out, its
+    # straight line from the hooked plug to the approach dragging the plug into the housing's side
+    # (700 N/m x 26 mm ~ 18 N into the wall, whose friction held against the ~8 N lift). Since a
+    # recovery's move-to-pose first rises straight up to the approach height (blendctl/control/
+    # bos.py, move_to_pose), seed 1007 completes 5 of 5 at T1-T5 (T1-T4 with one recovery each).
     # Used only with simulation.recovery: true (off, the BO fails on its timeout alone).
     recover: {back_to: move_to_pose, when: [timeout], max_tries: 2}
   - kind: plug
