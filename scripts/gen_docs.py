@@ -305,6 +305,21 @@ def lopo_by_position(sides: Mapping[str, Mapping[str, Any]], part: str = "undist
     return _table(("model", *(f"held out {p}" for p in positions)), rows)
 
 
+def readme_lopo(sides: Mapping[str, Mapping[str, Any]]) -> str:
+    """Per shipped model, its held-out runs' early fires / misses, undisturbed and disturbed."""
+    rows = []
+    for name, side in sides.items():
+        lopo = side["lopo"]
+        rows.append(
+            (
+                f"[{name}](docs/models/{name}.md)",
+                _emd(lopo.get("total_undisturbed", lopo["total"]), delay=False),
+                _emd(lopo.get("total_disturbed"), delay=False),
+            )
+        )
+    return _table(("model", "undisturbed: early / missed", "disturbed: early / missed"), rows)
+
+
 def lopo_totals(sides: Mapping[str, Mapping[str, Any]]) -> str:
     """Per model: the replay of every run by the fold that never saw its position."""
     rows = []
@@ -463,6 +478,7 @@ def readme_provenance(results: Path = RESULTS) -> str:
 
 BLOCKS: dict[str, Callable[[], str]] = {
     "readme-success": readme_success,
+    "readme-lopo": lambda: readme_lopo(sidecars()),
     "readme-completion": readme_completion,
     "readme-provenance": readme_provenance,
     "success-intervals": success_intervals,
