@@ -52,7 +52,12 @@ segment, ``n_near`` more within ``near_s`` of the label, where the decision is m
 
 Runs: successful runs at training positions only (never A or B, never an evaluation seed
 1-10), at most :data:`MAX_RUNS_PER_MODEL` undisturbed runs per model (paper: "below 40") and as
-many disturbed ones beside them, each set spread over processes and positions; the validation
+many disturbed ones beside them, each set spread over processes and positions, and beside those
+every disturbed attempt the recorder noted as failed in a BO with a model (its timeout or no
+progress: the push knocked the peg out of the hole, threw the plug off the lead-in). Such a run
+teaches only that BO, labelled ``no_event``: all its windows are negatives, the tool pressed
+where the push left it for seconds, the state a detector that fires on "pressed and still"
+meets after a push and no successful run holds. The validation
 leaves one training position out at a time
 (:mod:`blendctl.memory.train`), so it always splits by run.
 """
@@ -68,7 +73,7 @@ import numpy as np
 
 from blendctl.errors import BlendctlError, LogError
 from blendctl.files import read_json
-from blendctl.memory.label import ON_ARRIVAL, BOLabel, labels_path
+from blendctl.memory.label import FAILED_BO_REASONS, NO_EVENT, ON_ARRIVAL, BOLabel, labels_path
 from blendctl.memory.label import read_labels as read_label_file
 from blendctl.recipe import Recipe
 from blendctl.runlog import RunLog, read_run
@@ -129,6 +134,8 @@ class Segment:
         current: First sample at which the online detector is consulted: the BO is current
             (its blend in is over; the learned policy starts its moving average there).
         on_arrival: The labeller found the BO done on arrival (no event inside the segment).
+        no_event: The BO a failed run failed in (labelled ``no_event``): it never met its goal,
+            so every window is a negative; ``label`` lies past ``end``.
     """
 
     index: int
@@ -143,6 +150,7 @@ class Segment:
     moving_average: int
     current: int
     on_arrival: bool = False
+    no_event: bool = False
 
 
 def current_from(run: RunLog) -> dict[int, float]:
@@ -183,6 +191,9 @@ class LabelledRun:
         disturbed: Sample ranges ``(first, last)`` of the run's disturbances, each from its
             start to its end (empty: an undisturbed run); a model's windows count as the
             disturbance's until :func:`aftermath_s` later.
+        failed: A disturbed run that failed in a BO (its timeout, no progress): that BO's
+            ``no_event`` segment is its only one (:func:`unusable_reason` admits no other
+            failed run).
     """
 
     path: Path
@@ -198,6 +209,7 @@ class LabelledRun:
     dt_s: float
     goal_uncertainty_m: tuple[float, float] = (0.0, 0.0)
     disturbed: tuple[tuple[int, int], ...] = ()
+    failed: bool = False
     _padded: list[np.ndarray] = field(default_factory=list, repr=False, compare=False)
 
     @property
@@ -310,6 +322,8 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         start = int(np.searchsorted(t_s, e.segment_start_s - half_dt))
         end = int(np.searchsorted(t_s, e.segment_end_s + half_dt)) - 1
         label = int(np.searchsorted(t_s, e.label_s - half_dt))
+        if e.method == NO_EVENT:
+            label = end + 1  # no window ends at or after the event: there is none
         if not 0 <= start <= end < len(t_s):
             raise TrainingDataError(
                 f"{labels_path(log)}: BO {e.index} segment {e.segment_start_s}-{e.segment_end_s} s "
@@ -337,8 +351,12 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
                 k,
                 current,
                 e.method == ON_ARRIVAL,
+                e.method == NO_EVENT,
             )
         )
+    failed = run.outcome is not None and run.outcome.get("kind") == Outcome.FAILURE
+    if failed:  # what a failed attempt adds is its failed BO; the successful runs teach the rest
+        segments = [s for s in segments if s.no_event]
     seed_text = meta.get("seed", "")
     n = len(t_s)
     disturbed = tuple(
@@ -362,14 +380,28 @@ def load_run(log: Path, run: RunLog | None = None) -> LabelledRun:
         dt_s=dt_s,
         goal_uncertainty_m=goal_uncertainty(recipe),
         disturbed=disturbed,
+        failed=failed,
     )
 
 
 def unusable_reason(run: RunLog) -> str | None:
-    """Why a run must not be trained on (outcome, position, seed), or ``None``."""
+    """Why a run must not be trained on (outcome, position, seed), or ``None``.
+
+    Successful runs are trained on, and disturbed runs that failed in a BO (its timeout or no
+    progress: a push knocked the peg out, threw the plug off the lead-in): their failed BO is a
+    segment without an event, which teaches negatives only. An undisturbed failure is left out
+    (the undisturbed set is the paper's successful runs), and so is any other failure (a
+    premature transition, a fault: where its BO ended is not known to be no event).
+    """
     outcome = run.outcome
-    if outcome is None or outcome.get("kind") != Outcome.SUCCESS:
-        return f"not a successful run ({outcome.get('kind') if outcome else 'no outcome'})"
+    kind = outcome.get("kind") if outcome else None
+    if kind == Outcome.FAILURE and outcome is not None:
+        if not disturbance_spans(run):
+            return "an undisturbed failed run"
+        if outcome.get("reason") not in FAILED_BO_REASONS:
+            return f"a failed run ({outcome.get('reason')}), not failed in a BO"
+    elif kind != Outcome.SUCCESS:
+        return f"not a successful run ({kind or 'no outcome'})"
     pos = run.metadata.get("position", "")
     if pos in EVALUATION_POSITIONS:
         return f"recorded at evaluation position {pos}"
@@ -421,15 +453,19 @@ def select_runs(
     runs: Sequence[LabelledRun], model: str, seed: int, max_runs: int = MAX_RUNS_PER_MODEL
 ) -> list[LabelledRun]:
     """At most ``max_runs`` undisturbed runs with a ``model`` segment and at most ``max_runs``
-    disturbed ones, each set spread over (process, position) (:func:`_spread`), sorted by name.
+    disturbed successful ones, each set spread over (process, position) (:func:`_spread`), and
+    every disturbed failed run with one; sorted by name.
 
     The disturbed runs come beside the undisturbed ones, not in their place: the paper's
     count (below 40) is of runs that show the process, and the disturbed runs show what is not
-    its event.
+    its event. The failed ones are few (the recorder's failed disturbed attempts) and each holds
+    a stretch no successful run has (the tool where a push left it, the BO never done), so all
+    are taken.
     """
     clean = [r for r in runs if not r.is_disturbed]
-    disturbed = [r for r in runs if r.is_disturbed]
-    chosen = _spread(clean, model, seed, max_runs) + _spread(disturbed, model, seed, max_runs)
+    disturbed = [r for r in runs if r.is_disturbed and not r.failed]
+    failed = [r for r in runs if r.is_disturbed and r.failed and r.segments_for(model)]
+    chosen = _spread(clean, model, seed, max_runs) + _spread(disturbed, model, seed, max_runs) + failed
     return sorted(chosen, key=lambda r: r.name)
 
 
@@ -695,5 +731,6 @@ def data_summary(runs: Sequence[LabelledRun]) -> dict[str, Any]:
         "seeds": sorted({r.seed for r in runs if r.seed is not None}),
         "methods": sorted({r.method for r in runs}),
         "disturbed": sum(r.is_disturbed for r in runs),
+        "failed": sum(r.failed for r in runs),
         "label_source": sorted({r.label_source for r in runs}),
     }

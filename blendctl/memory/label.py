@@ -82,6 +82,13 @@ plug pushed 26 mm off the socket drops 6 mm down the housing's flank, as deep as
 samples where the tip is farther than that from the believed goal in xy (the PQMs' x~_dist, what
 the robot knows) are left out of a search BO's change-point search too.
 
+Failed runs. A run that failed in a BO with a model -- its timeout or no progress (a recorded
+attempt whose push knocked the peg out of the hole, or threw the plug off the socket's lead-in)
+-- holds that BO's segment with no event in it: the delayed oracle never switched, the BO never
+met its goal. It is labelled ``no_event`` at the segment's end (the run's end); the training
+takes its windows as negatives only (:mod:`blendctl.memory.dataset`). The BOs before it are
+labelled as in any run.
+
 Labels are stored beside the log as ``<log>.labels.json`` (:func:`write_labels`, atomic);
 the log itself is never rewritten.
 """
@@ -140,6 +147,15 @@ ARRIVAL_KINDS = frozenset({"find_socket", "find_hole"})
 ON_ARRIVAL = "on_arrival"
 """Label method of a BO whose goal was met when it became active (no event in its segment)."""
 
+NO_EVENT = "no_event"
+"""Label method of the BO a failed run failed in (its timeout or no progress): it never met its
+goal, so its segment, from when it became active to the run's end, holds no event; its label is
+the segment's end."""
+
+FAILED_BO_REASONS = frozenset({"bo_timeout", "no_progress"})
+"""Outcome reasons that say the current BO never met its goal (its segment labelled
+:data:`NO_EVENT`); any other failure (a premature transition, a fault) labels no such segment."""
+
 ARRIVAL_DROP_M = 1e-4
 """A search BO starting with its tip this far below the touch-down height has met its goal [m]."""
 
@@ -180,8 +196,9 @@ class BOLabel:
         segment_end_s: Its bo_end [s].
         search_start_s: Where the change-point search began [s].
         label_s: The labelled end [s].
-        method: ``change_point``, ``on_arrival`` (goal met when the BO became active) or
-            ``short_segment`` (too short to search: labelled at its start).
+        method: ``change_point``, ``on_arrival`` (goal met when the BO became active),
+            ``short_segment`` (too short to search: labelled at its start) or ``no_event`` (the
+            BO a failed run failed in: no event, labelled at the segment's end, the run's end).
         channels: PQM channels searched.
         true_end_s: The log's ``true_end`` event for this BO, if any (for measuring only) [s].
     """
@@ -325,17 +342,34 @@ class _Segment:
     kind: str
     start_s: float  # became active
     full_s: float  # reached full weight (blend end), or its start without a blend
-    end_s: float  # bo_end
+    end_s: float  # bo_end, or the run's end for the BO a failed run failed in
+    failed: bool = False  # the BO a failed run failed in: no event (NO_EVENT)
 
 
-def _segments(spans: Sequence[BOSpan]) -> list[_Segment]:
-    """Segments of the BOs with a Table II model that became active and ended."""
+def _segments(spans: Sequence[BOSpan], failed_at_s: float | None = None) -> list[_Segment]:
+    """Segments of the BOs with a Table II model that became active and ended, and with
+    ``failed_at_s`` (the end of a run that failed in its current BO: a timeout, no progress) the
+    segment of that BO, active then and never ended, up to the run's end."""
     segs = []
     for s in spans:
-        if s.kind in CHANNELS and s.start_s is not None and s.end_s is not None and s.end_s > s.start_s:
+        if s.kind not in CHANNELS or s.start_s is None:
+            continue
+        end_s = s.end_s
+        if end_s is None and failed_at_s is not None and s.current_s is not None:
+            end_s = failed_at_s
+        if end_s is not None and end_s > s.start_s:
             full_s = s.current_s if s.current_s is not None else s.start_s
-            segs.append(_Segment(s.index, s.kind, s.start_s, full_s, s.end_s))
+            segs.append(_Segment(s.index, s.kind, s.start_s, full_s, end_s, s.end_s is None))
     return segs
+
+
+def failed_at_s(run: RunLog) -> float | None:
+    """When ``run`` ended by a failure of its current BO (:data:`FAILED_BO_REASONS`) [s], else None."""
+    outcome = run.outcome
+    if outcome is None or outcome.get("kind") != "failure" or outcome.get("reason") not in FAILED_BO_REASONS:
+        return None
+    t = outcome.get("t_s")
+    return float(t) if isinstance(t, int | float) else float(run.t_s[-1])
 
 
 # --- the change point ------------------------------------------------------------------------
@@ -424,6 +458,8 @@ def _label_segment(
     """(label, search start, method) of one segment; ``disturbed``: the run's disturbance
     stretches [s], left out of the search, as the samples farther than ``reach_m`` from the
     believed goal in xy are."""
+    if seg.failed:
+        return seg.end_s, seg.end_s, NO_EVENT
     if seg.kind in ARRIVAL_KINDS and previous is not None and previous.kind == "establish_contact":
         touch_down = _height(run, previous.label_s, dt_s)
         if _height(run, seg.start_s, dt_s) < touch_down - ARRIVAL_DROP_M:
@@ -479,7 +515,7 @@ def label_run(run: RunLog) -> RunLabels:
     if not any(ev.get("kind") in bo_kinds for ev in run.events):
         raise LogError(f"{where}: no BO events ({', '.join(bo_kinds)}): nothing to label")
     spans = bo_timeline(run)
-    segs = _segments(spans)
+    segs = _segments(spans, failed_at_s(run))
     if not segs:
         with_model = ", ".join(sorted(CHANNELS))
         raise LogError(f"{where}: no BO with a Table II model ({with_model}) both became active and ended")

@@ -80,6 +80,7 @@ from blendctl.memory.dataset import (
     select_runs,
 )
 from blendctl.memory.detector import first_fire
+from blendctl.memory.label import NO_EVENT
 from blendctl.memory.model import (
     DEFAULT_STRIDE,
     MODEL_NAMES,
@@ -259,7 +260,8 @@ class ReplayTotals:
     """Segments done on arrival (the BO's end holds when it becomes current)."""
     fired: int
     early: int
-    """Fires the referee would judge premature: the true end more than 0.25 s later."""
+    """Fires the referee would judge premature: the true end more than 0.25 s later, or none
+    (a fire in the segment of the BO a failed run failed in)."""
     before_true_end: int
     """Fires before the true end, early ones included."""
     earliest_s: float | None
@@ -274,6 +276,8 @@ class ReplayTotals:
     """Segments whose reference end is the logged true end."""
     reference_label: int
     """Segments whose reference end is the label (no true end logged)."""
+    no_event: int = 0
+    """Segments without an event (the BO a failed run failed in): any fire is early, none is no miss."""
     segments: tuple[dict[str, Any], ...] = ()
     """One row per segment (see :func:`detector_metrics`)."""
 
@@ -292,6 +296,7 @@ class ReplayTotals:
             delay_p95_s=data["delay_p95_s"],
             reference_true_end=data["reference"][EventKind.TRUE_END],
             reference_label=data["reference"]["label"],
+            no_event=data.get("no_event", 0),
             segments=tuple(data["segments"]),
         )
 
@@ -319,6 +324,7 @@ class ReplayTotals:
             "delay_median_s": self.delay_median_s,
             "delay_p95_s": self.delay_p95_s,
             "reference": {EventKind.TRUE_END: self.reference_true_end, "label": self.reference_label},
+            "no_event": self.no_event,
         }
         if segments:
             out["segments"] = list(self.segments)
@@ -727,6 +733,7 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
             m = first_fire(y, s.threshold, s.moving_average)
             ref = s.true_end_s if s.true_end_s is not None else s.label_s
             fire_s = float(r.t_s[ends[m]]) if m is not None else None
+            reference = EventKind.TRUE_END if s.true_end_s is not None else "label"
             rows.append(
                 {
                     "run": r.name,
@@ -740,8 +747,9 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
                     "fire_s": fire_s,
                     "true_end_s": s.true_end_s,
                     "label_s": s.label_s,
-                    "reference": EventKind.TRUE_END if s.true_end_s is not None else "label",
-                    "delay_s": None if fire_s is None else fire_s - ref,
+                    "no_event": s.no_event,
+                    "reference": NO_EVENT if s.no_event else reference,
+                    "delay_s": None if fire_s is None or s.no_event else fire_s - ref,
                 }
             )
     return summarise_rows(rows)
@@ -750,14 +758,17 @@ def detector_metrics(model: BiLSTMDetector, runs: Sequence[LabelledRun], name: s
 def summarise_rows(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Counts and delay quantiles of replayed segments (see :func:`detector_metrics`)."""
     delays = np.array([row["delay_s"] for row in rows if row["delay_s"] is not None])
+    # a fire in a segment without an event (the BO a failed run failed in) is early whenever it comes
+    no_event_fires = sum(bool(row.get("no_event")) and row["fire_s"] is not None for row in rows)
     return {
         "n_segments": len(rows),
         "on_arrival": sum(bool(row.get("on_arrival")) for row in rows),
-        "fired": len(delays),
-        "early": int(np.sum(delays < -PREMATURE_GRACE_S)),
+        "no_event": sum(bool(row.get("no_event")) for row in rows),
+        "fired": len(delays) + no_event_fires,
+        "early": int(np.sum(delays < -PREMATURE_GRACE_S)) + no_event_fires,
         "before_true_end": int(np.sum(delays < 0)),
         "earliest_s": float(delays.min()) if len(delays) else None,
-        "misses": sum(row["fire_s"] is None for row in rows),
+        "misses": sum(row["fire_s"] is None and not row.get("no_event") for row in rows),
         "delay_median_s": float(np.median(delays)) if len(delays) else None,
         "delay_p95_s": float(np.percentile(delays, 95)) if len(delays) else None,
         "reference": {
