@@ -12,6 +12,7 @@ The one place that steps the simulator. One control step, top to bottom (docs/de
     -> f'_ctrl = sum w_BO f_ctrl,BO                                 (20)-(21)
     -> tau = J^T rho f'_ctrl + g + null-space posture, clipped      (6), (27)
     -> energy tank and valve, charged with the applied torques      (25)-(26)
+       (not in a reflex stop: the robot's own stop, which no tank gates)
     -> MuJoCo step; MCAP log record
 
 The controller knows the recipe's believed fixture pose and the nominal tool; the simulator
@@ -363,6 +364,8 @@ class _Trial:
     """The run's hard wall on simulated time: the longest the recipe allows, plus its post-roll [steps]."""
     max_log_bytes: int
     """The run's hard wall on its log: every step row uncompressed, plus LOG_ALLOWANCE_BYTES [bytes]."""
+    _braked: bool = False
+    """Whether the arm joints are on their brakes (a reflex stop, :meth:`brake`)."""
 
     @classmethod
     def build(
@@ -482,6 +485,29 @@ class _Trial:
         if not math.isfinite(power):
             raise RunEnded(False, "controller_fault", "NaN in the commanded torques")
         return wrench_applied, tau, power
+
+    def brake(self, on: bool) -> None:
+        """Engage (``on``) or release the arm joints' brakes of a reflex stop: a viscous damping
+        of ``reflex.brake_damping_nms_rad`` on each arm joint, which MuJoCo integrates implicitly."""
+        if on == self._braked:
+            return
+        reflex = self.recipe.simulation.reflex
+        assert reflex is not None or not on  # invariant: only a reflex stops the robot
+        self.world.model.dof_damping[:7] = reflex.brake_damping_nms_rad if on and reflex else 0.0
+        self._braked = on
+
+    def gravity_only(self, state: RobotState) -> F64:
+        """The torques of a stopped robot: its gravity compensation, clipped [Nm]."""
+        return np.clip(state.gravity_torque, -TORQUE_LIMITS, TORQUE_LIMITS)
+
+    def joint_torque(self, tau: F64) -> F64:
+        """What the joint torque sensors read of the step just simulated (7,) [Nm]: the motors'
+        ``tau``, and the brakes' torque when they hold (they act before the sensors, on the
+        motor side, as the link side feels it), so the f_ext estimate sees a push on a stopped arm.
+        The brake's torque is the implicit one MuJoCo applied, -D q_dot at the step's end."""
+        if not self._braked:
+            return tau
+        return tau - self.world.model.dof_damping[:7] * self.world.data.qvel[:7]
 
     def step_physics(self, tau: F64) -> None:
         """Apply ``tau`` (7,) [Nm] and advance MuJoCo one step."""
@@ -636,9 +662,17 @@ def run_trial(
                 if cmd.events:
                     _log_events(log, referee, t, cmd.events)
                 # --- torques (6) of the valve-gated wrench (27); the tank (25)-(26) -----------
-                rho = tank.open_valve()
-                wrench_applied, tau, power = trial.actuate(state, cmd.wrench, rho)
-                tank.charge(power, dt)
+                #     A reflex stop is the robot's own, not the task controller's: the joints on
+                #     their brakes, gravity compensated; no tank gates it and it draws nothing from
+                #     the tank, which the recovery finds as it was.
+                stopped = seq.stop is not None
+                trial.brake(stopped)
+                if stopped:
+                    rho, wrench_applied, tau = 1.0, cmd.wrench, trial.gravity_only(state)
+                else:
+                    rho = tank.open_valve()
+                    wrench_applied, tau, power = trial.actuate(state, cmd.wrench, rho)
+                    tank.charge(power, dt)
                 # --- log (float32) and MuJoCo step --------------------------------------------
                 row = log_row.fill(
                     pqm, cmd, state, wrench_applied, tau, trial.truth.wrench_true, policy, tank, rho
@@ -649,7 +683,7 @@ def run_trial(
                 if trial.disturber.pending:  # fixture shift, push: before the physics step
                     _log_events(log, referee, t, trial.disturber.step(t, seq.active))
                 trial.step_physics(tau)
-                tau_applied = tau
+                tau_applied = trial.joint_torque(tau)
                 if ended := seq.end_step(t, tank.energy_j):
                     _log_events(log, referee, t, ended)
                 if progress is not None and k % 100 == 0:

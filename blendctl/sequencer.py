@@ -12,8 +12,9 @@ and the events to log. After the physics step, :meth:`BOSequencer.end_step` comp
 blend whose weight reached 1.
 
 With ``simulation.reflex`` on it also runs the robot's collision reflex on the sensed f_ext
-(:mod:`blendctl.control.reflex`): tripped, no BO acts while the robot holds its pose for
-``hold_s``; then the current BO fails with reason ``reflex`` and its ``recover`` applies.
+(:mod:`blendctl.control.reflex`): tripped, no BO acts while the robot stands on its joint
+brakes for ``hold_s`` (the executor applies them: :attr:`BOSequencer.stop`); then the current
+BO fails with reason ``reflex`` and its ``recover`` applies.
 
 Pure: it reads the robot snapshot and never touches MuJoCo, so it is tested on hand-made
 states (``tests/test_sequencer.py``).
@@ -32,7 +33,14 @@ from blendctl import recipe as rc
 from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
 from blendctl.control.bos import BOContext, reference
 from blendctl.control.reflex import CollisionReflex
-from blendctl.control.ufic import Reference, UficGains, pose_integral_limits, ufic, ufic_into
+from blendctl.control.ufic import (
+    Reference,
+    UficGains,
+    descent_integral_limits,
+    pose_integral_limits,
+    ufic,
+    ufic_into,
+)
 from blendctl.referee import RunEnded
 from blendctl.runlog import Event
 from blendctl.state import F64, RobotState
@@ -78,16 +86,23 @@ class Command(NamedTuple):
     """Events of this step, in the order they happened."""
 
 
-def gains_of(g: rc.Gains, condition: rc.Condition | None = None) -> UficGains:
+def gains_of(
+    g: rc.Gains, condition: rc.Condition | None = None, approach: rc.Condition | None = None
+) -> UficGains:
     """The UFIC gains of (4)-(5) as arrays, from a recipe's ``gains``; a BO that ends on reaching a
     pose (``condition``) gets its force integral bounded to keep that pose reachable
-    (:func:`~blendctl.control.ufic.pose_integral_limits`: the move-to-pose windup)."""
+    (:func:`~blendctl.control.ufic.pose_integral_limits`: the move-to-pose windup), and an
+    establish contact after one (``approach``, that move's condition) its sideways integral
+    bounded to keep the landing within the approach's tolerance of its line
+    (:func:`~blendctl.control.ufic.descent_integral_limits`: the descent's windup under a push)."""
     stiffness = np.asarray(g.stiffness, dtype=float)
     limits = None
     if isinstance(condition, rc.PoseReached):
         limits = pose_integral_limits(
             stiffness, condition.tolerance_m, condition.tolerance_rad, condition.tolerance_z_m
         )
+    elif isinstance(approach, rc.PoseReached):
+        limits = descent_integral_limits(stiffness, approach.tolerance_m)
     return UficGains(
         stiffness=np.asarray(g.stiffness, dtype=float),
         damping=None if g.damping == "critical" else np.asarray(g.damping, dtype=float),
@@ -98,6 +113,15 @@ def gains_of(g: rc.Gains, condition: rc.Condition | None = None) -> UficGains:
         integral_limit=g.force_integral_limit,
         axis_limits=limits,
     )
+
+
+def _approach(bos: Sequence[rc.BO], index: int) -> rc.Condition | None:
+    """The condition of the move-to-pose that BO ``index`` descends from, when it is an
+    establish contact right after one (:func:`gains_of`); else None."""
+    if index == 0 or not isinstance(bos[index], rc.EstablishContact):
+        return None
+    before = bos[index - 1]
+    return before.termination.condition if isinstance(before, rc.MoveToPose) else None
 
 
 @dataclass
@@ -175,7 +199,7 @@ class BOSequencer:
         dt_s: Control period [s].
         recovery: Whether the BOs' declared recoveries are used.
         reflex: The robot's collision reflex on the sensed f_ext (``simulation.reflex``); None: off.
-            Tripped, the robot holds its pose (:class:`Hold`, with the reflex's stiffness) for
+            Tripped, no task wrench is commanded and the executor brakes the joints for
             ``hold_s``, then the current BO fails with reason ``reflex``: its ``recover`` applies
             whatever its ``when`` (the cell's automatic error recovery), else the run ends.
     """
@@ -195,7 +219,10 @@ class BOSequencer:
     ) -> None:
         if not bos:
             raise ValueError("a BO sequence needs at least one BO")
-        self.slots = [Slot(bo, gains_of(bo.gains, bo.termination.condition)) for bo in bos]
+        self.slots = [
+            Slot(bo, gains_of(bo.gains, bo.termination.condition, _approach(bos, i)))
+            for i, bo in enumerate(bos)
+        ]
         self.n_bos = len(self.slots)
         self._labels = [bo.label for bo in bos]
         self._blending = blending
@@ -211,7 +238,6 @@ class BOSequencer:
             else CollisionReflex(reflex.force_n, reflex.torque_nm, reflex.filter_s, dt_s)
         )
         self._reflex_hold_s = 0.0 if reflex is None else reflex.hold_s
-        self._stop_stiffness = np.zeros(6) if reflex is None else np.asarray(reflex.stiffness, dtype=float)
         self._stop_detail = ""
         self._wrenches = np.zeros((self.n_bos, 6))  # f_ctrl of each active BO; other rows zero
         self._targets = np.zeros((self.n_bos, 6))  # f_d of each active BO; other rows zero
@@ -230,7 +256,8 @@ class BOSequencer:
         self.hold: Hold | None = None
         """The post-roll hold, from when the last BO ended."""
         self.stop: Hold | None = None
-        """The reflex stop: the hold from when the reflex tripped until the error recovery runs."""
+        """The reflex stop, from when the reflex tripped until the error recovery runs: the pose it
+        tripped at (its ``ref``); the executor brakes the joints meanwhile, no wrench is commanded."""
         self.stopped_at_s: float | None = None
         """When the reflex tripped [s]; None outside a reflex stop."""
         self.finished_at_s: float | None = None
@@ -279,11 +306,10 @@ class BOSequencer:
             self._begin_first(t_s, state, tank_j, events)
         if self._reflex is not None and self.hold is None:
             self._watch_reflex(t_s, state, tank_j, events)
-            if self.stop is not None:  # stopped: the hold alone, no BO acts, nothing is switched
-                wrench = self.stop.control(state, self._dt)
+            if self.stop is not None:  # stopped on the brakes: no BO acts, nothing is switched
                 return Command(
                     self._no_weights,
-                    wrench,
+                    self.stop.ref.wrench,
                     self.stop.ref.wrench,
                     self.stop.ref,
                     self.current,
@@ -341,7 +367,7 @@ class BOSequencer:
             return
         if self.blend_start_s is not None:  # a blend is cut short: its target is the BO that stops
             events.append(self._complete_blend(tank_j))
-        self.stop, self.stopped_at_s = Hold(self._stop_stiffness, state), t_s
+        self.stop, self.stopped_at_s = Hold(np.zeros(6), state), t_s  # on the brakes: no task wrench
         bo = self._labels[self.current]
         unit = "N" if trip.axis.startswith("f") else "Nm"
         self._stop_detail = (

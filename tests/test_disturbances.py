@@ -6,6 +6,7 @@ made to miss the hole once (or always), so the recovery the recipe declares is w
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import yaml
 from typer.testing import CliRunner
 
 from blendctl import recipe as rc
+from blendctl import sequencer
 from blendctl.cli import app
 from blendctl.dynamics import PandaDynamics
 from blendctl.errors import RecipeError
@@ -37,7 +39,7 @@ from blendctl.state import F64
 from blendctl.switching.base import SwitchInput
 from blendctl.switching.oracle import OraclePolicy
 from blendctl.timeline import bo_timeline
-from blendctl.vocabulary import EndCause, EventKind, Method
+from blendctl.vocabulary import PQM_NAMES, EndCause, EventKind, Method
 
 
 def _data(name: str) -> dict[str, Any]:
@@ -412,3 +414,34 @@ def test_a_2mm_bump_with_the_peg_engaged_drags_it_within_what_the_springs_explai
     moved = np.subtract(end["true_feature_m"], [float(v) for v in run.metadata["true_feature_m"].split(",")])
     assert np.hypot(*moved[:2]) == pytest.approx(d, abs=3e-4)
     assert result.success, result.detail
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bounded", [True, False])
+def test_a_push_during_the_descent_no_longer_moves_the_landing(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, bounded: bool
+) -> None:
+    """screw-small at T1: 25 N for 0.14 s, 0.3 s into establish contact (the bit in free space).
+    The descent's sideways force integral is bounded (``descent_integral_limits``): the bit lands
+    within the approach's 0.5 mm (and the head's recess's 1.7 mm) of the believed axis. Without
+    the bound it kept K_i times the push's impulse, 1.75 N against 700 N/m: 2.5 mm off."""
+    if not bounded:
+        monkeypatch.setattr(sequencer, "descent_integral_limits", lambda k, tol: np.full(6, math.inf))
+    data = yaml.safe_load((recipes_dir() / "screw-small.yaml").read_text(encoding="utf-8"))
+    push = {"kind": "push", "during": "establish_contact", "after_s": [0.3, 0.3], "force_n": [25.0, 25.0]}
+    data["simulation"] |= {
+        "disturbances": [{**push, "duration_s": [0.14, 0.14], "direction_rad": [0.0, 0.0]}]
+    }
+    text = yaml.safe_dump(data)
+    log = tmp_path / "descent.mcap"
+    result = run_trial(parse_recipe(text), text, "T1", Method.ORACLE, 1000, log)
+    run = read_run(log)
+    (landed,) = [
+        e["t_s"] for e in run.events if e["kind"] == EventKind.TRUE_END and e["bo"] == "establish_contact"
+    ]
+    pqm = run.fields["pqm"][int(np.searchsorted(run.t_s, landed))]
+    off_m = math.hypot(pqm[PQM_NAMES.index("dist_x")], pqm[PQM_NAMES.index("dist_y")])
+    if bounded:
+        assert off_m < 0.0005 + 0.0002 and result.success  # the approach's tolerance, and its own error
+    else:
+        assert off_m > 0.002 and not result.success  # beyond the recess's capture: find_screw times out

@@ -9,11 +9,21 @@ import pytest
 from scipy.spatial.transform import Rotation
 from states import DOWN, make_state
 
+from blendctl import recipe as rc
 from blendctl.control.blend import blend_alpha, blend_weights, blended_wrench, normalised_blend_time
 from blendctl.control.poses import axis_angle_matrix, orientation_error, rotation_vector
 from blendctl.control.pqm import N_PQM, PQM_NAMES, pqm_vector
 from blendctl.control.tank import controller_power, tank_power, tank_step, valve
-from blendctl.control.ufic import Reference, UficGains, joint_torques, pose_integral_limits, ufic
+from blendctl.control.ufic import (
+    Reference,
+    UficGains,
+    descent_integral_limits,
+    joint_torques,
+    pose_integral_limits,
+    ufic,
+)
+from blendctl.recipe import load_recipe, recipes_dir
+from blendctl.sequencer import gains_of
 
 
 def gains(**overrides: object) -> UficGains:
@@ -266,3 +276,30 @@ def test_a_wound_up_pose_integral_keeps_the_pose_within_half_its_tolerance() -> 
     assert math.hypot(*offset[3:]) == pytest.approx(tol_rad / 2)
     # without the bound, only the 20 N integral_limit: 20 N / 700 N/m = 29 mm per axis
     assert math.hypot(*(0.5 * unbounded[:3] / k[:3])) > 10 * tol_m
+
+
+def test_descent_integral_limits_bound_only_the_sideways_axes() -> None:
+    # establish contact after an approach held to 0.5 mm: b_x = b_y = K tol / sqrt 2; z, rotation: none
+    k = np.array([700.0, 700.0, 700.0, 50.0, 50.0, 50.0])
+    limits = descent_integral_limits(k, 0.0005)
+    assert limits[:2] == pytest.approx(np.full(2, 700 * 0.0005 / math.sqrt(2)))  # 0.247 N
+    assert (limits[2:] == math.inf).all()
+    # a push of 25 N for 0.14 s gathers 3.5 N s; bounded, the landing's offset stays within tol
+    push = make_state(wrench_ext=np.array([25.0, -25.0, 0.0, 0.0, 0.0, 0.0]))
+    ref = Reference(push.position.copy(), DOWN.copy(), np.zeros(6), np.zeros(6), np.zeros(6))
+    integral = np.zeros(6)
+    for _ in range(140):
+        integral = ufic(push, ref, gains(stiffness=k, axis_limits=limits), integral, 0.001).force_integral
+    assert math.hypot(*(0.5 * integral[:2] / k[:2])) == pytest.approx(0.0005)  # saturated: exactly tol
+
+
+def test_establish_contact_after_a_pose_move_gets_the_descent_bound() -> None:
+    recipe = load_recipe(recipes_dir() / "screw-small.yaml")
+    bos = recipe.bos
+    approach = bos[0].termination.condition
+    assert isinstance(approach, rc.PoseReached)
+    ec = gains_of(bos[1].gains, bos[1].termination.condition, approach)
+    expected = descent_integral_limits(np.asarray(bos[1].gains.stiffness), approach.tolerance_m)
+    assert ec.axis_limits is not None and np.array_equal(ec.axis_limits, expected)
+    assert gains_of(bos[1].gains, bos[1].termination.condition).axis_limits is None  # no approach: none
+    assert gains_of(bos[2].gains, bos[2].termination.condition).axis_limits is None  # a search: none

@@ -225,15 +225,20 @@ def test_a_push_trips_the_reflex_the_robot_stops_and_recovers_and_the_run_comple
     assert 0.0 < trip["t_s"] - push["t_s"] <= 0.02  # the observer's 5 ms and the filter's lag
     assert rec["reason"] == "reflex" and rec["to_bo"] == "move_to_pose"
     assert rec["t_s"] - trip["t_s"] == pytest.approx(0.5, abs=1.5e-3)  # hold_s
-    # the robot stops: nothing is commanded but the hold, and the tool comes to rest in it
+    # the robot stops on its brakes: no task wrench is commanded, and the tool comes to rest
     t, speed = run.t_s, np.linalg.norm(run.fields["pqm"][:, 6:9], axis=1)
     position = run.fields["pqm"][:, 0:3]
     hold = (t >= trip["t_s"]) & (t < rec["t_s"])
-    assert not run.fields["weights"][hold].any()
+    assert not run.fields["weights"][hold].any() and not run.fields["wrench_cmd"][hold].any()
     held = position[np.searchsorted(t, trip["t_s"])]
-    assert np.linalg.norm(position[hold] - held, axis=1).max() < 50.0 / 3000.0 + 0.005  # F / K_C, and 5 mm
+    # on the brakes the 50 N push moves the tool by little (a Cartesian hold at 3000 N/m gave 15.5 mm)
+    assert np.linalg.norm(position[hold] - held, axis=1).max() < 0.002
     end_of_hold = (t >= rec["t_s"] - 0.03) & (t < rec["t_s"])
     assert speed[end_of_hold].max() < 0.005 < 0.05 * speed[hold].max()  # at rest: < 5 mm/s, < 5 % of the peak
+    # the stop is the robot's, not the task controller's: no tank gates it, it draws nothing
+    tank = run.fields["tank"]
+    assert (tank[hold, 1] == 1.0).all() and np.ptp(tank[hold, 0]) == 0.0
+    assert tank[hold, 0][0] == tank[np.searchsorted(t, trip["t_s"]) - 1, 0]  # as the trip found it
     # the recovery runs the process again, and it completes; strict, the reflex is the failure
     assert result.completed and result.recoveries == 1
     assert not result.success and result.reason == "reflex"
@@ -279,8 +284,10 @@ def test_a_push_during_the_insert_is_recovered_by_the_recipes_own_recover(tmp_pa
 
 @pytest.mark.slow
 def test_a_damaged_part_stays_a_strict_failure_with_the_reflex_and_recovery_on(tmp_path: Path) -> None:
-    """60 N straight down 1.2 s into establish contact, on a part rated 30 N: the reflex trips, the
-    stop's hold still lets the push drive the tool onto the plate, and the damage ends the run."""
+    """60 N straight down 1.2 s into establish contact, on a part rated 30 N, with the reflex's z
+    threshold at 100 N (a cell that lets the arm press hard): the reflex does not trip, the push
+    drives the tool onto the plate, and the damage ends the run. (With the default 45 N it trips
+    and the brakes hold the tool off the plate: no damage.)"""
     recipe, text = _touch_with_reflex(
         {
             "after_s": [1.2, 1.2],
@@ -289,12 +296,12 @@ def test_a_damaged_part_stays_a_strict_failure_with_the_reflex_and_recovery_on(t
             "elevation_rad": [-math.pi / 2, -math.pi / 2],
         },
         max_contact_force_n=30.0,
+        reflex={"force_n": [20.0, 20.0, 100.0]},
     )
     log = tmp_path / "damage.mcap"
     result = run_trial(recipe, text, "T1", Method.ORACLE, 1000, log)
     events = read_run(log).events
-    assert [e["axis"] for e in events if e["kind"] == EventKind.REFLEX] == ["fz"]
-    assert not [e for e in events if e["kind"] == EventKind.RECOVERY]  # no recovery undoes it
+    assert not [e for e in events if e["kind"] in (EventKind.REFLEX, EventKind.RECOVERY)]  # none undoes it
     assert result.reason == "damage" and not result.success and not result.completed
     assert "30 N limit" in result.detail
 

@@ -21,7 +21,8 @@ K_C x~ + K_i integral = 0 holds the tool x~ = -K_i integral / K_C off its target
 (peg-lt, oracle, training position T1, seed 1, push during the insert): after the retreat the
 integral held 3 N sideways and the tool 4.4 mm beside the approach pose, outside the 2 mm
 tolerance, until the BO timed out. :func:`pose_integral_limits` bounds the integral's share so
-that its offset stays within half the BO's tolerance.
+that its offset stays within half the BO's tolerance. Establish contact's descent winds up the
+same way under a push (:func:`descent_integral_limits`).
 """
 
 from __future__ import annotations
@@ -115,6 +116,30 @@ def pose_integral_limits(
         share = np.array([xy, xy, 0.5 * tolerance_z_m])
     share = np.concatenate([share, np.full(3, tolerance_rad / (2.0 * math.sqrt(3.0)))])
     return np.where(k > 0.0, k * share, math.inf)
+
+
+def descent_integral_limits(stiffness: F64, approach_tolerance_m: float) -> F64:
+    """Bounds on |K_i * integral| per axis (6,) [N, Nm] for establish contact after a pose move.
+
+    Establish contact descends along the line its approach (the move-to-pose before it) ended
+    on, f_d = 0 across it. In free space the sideways force error is zero but for a push (or a
+    sensing bias), and whatever the integral gathered then holds the tool x~ = -K_i integral /
+    K_C off the line for the rest of the descent. Measured (screw-small, oracle, training
+    positions, a 25 N push for 0.14 s during the descent): K_i times its 3.5 N s impulse held
+    1.75 N, the bit landed 2.4 mm off the screw axis, outside the 1.7 mm the head's recess
+    captures. Bounded by b_x = b_y = K_ii tol / sqrt(2), the integral moves the landing at most
+    the approach's own xy tolerance ``tol`` off the line, the accuracy the approach was held to.
+    z (the descent, which contact stops) and the orientation keep the recipe's single bound.
+
+    Args:
+        stiffness: K_C diagonal (6,) [N/m, Nm/rad].
+        approach_tolerance_m: The move-to-pose's ``tolerance_m`` (its xy distance, or the 3D
+            distance, which bounds xy too) [m].
+    """
+    k = np.asarray(stiffness, dtype=float)
+    limits = np.full(6, math.inf)
+    limits[:2] = np.where(k[:2] > 0.0, k[:2] * approach_tolerance_m / math.sqrt(2.0), math.inf)
+    return limits
 
 
 class UficOutput(NamedTuple):

@@ -56,8 +56,10 @@ REFLEX_TORQUE_NM: Vec3 = (25.0, 25.0, 25.0)
 """Default reflex thresholds about base x, y, z of the sensed f_ext [Nm]: libfranka's default."""
 REFLEX_FILTER_S = 0.01
 """Default time constant of the reflex's low-pass of f_ext [s]."""
-REFLEX_STIFFNESS: Vec6 = (3000.0, 3000.0, 3000.0, 300.0, 300.0, 300.0)
-"""Default K_C of the reflex stop [N/m, Nm/rad]: libfranka's default Cartesian impedance."""
+REFLEX_BRAKE_DAMPING_NMS_RAD = 1.0e4
+"""Default viscous damping of each arm joint's brake in a reflex stop [Nm s/rad] (:class:`Reflex`)."""
+MAX_REFLEX_BRAKE_DAMPING_NMS_RAD = 1.0e6
+"""Largest brake damping [Nm s/rad]: beyond it nothing moves that 1e4 lets creep."""
 MAX_REFLEX_FORCE_N = 200.0
 """Largest reflex force threshold [N]: above the Panda's payload-and-push envelope, no reflex."""
 MAX_REFLEX_TORQUE_NM = 100.0
@@ -783,10 +785,10 @@ def disturbance_bo(during: tuple[str, ...], bos: list[BO]) -> int | None:
 class Reflex(_Strict):
     """The robot's collision reflex, as libfranka's ``setCollisionBehavior`` sets it: per-axis
     thresholds on the *estimated* external wrench (the momentum observer's f_ext the controller
-    sees, never the simulator's truth), low-pass filtered. Passed, the robot stops, holds its pose
-    for ``hold_s`` and runs its error recovery: the current BO's ``recover`` (with recovery on),
-    else the run ends as ``reflex``. Every default was chosen at the training positions only
-    (docs/disturbances.md, "The reflex")."""
+    sees, never the simulator's truth), low-pass filtered. Passed, the robot stops on its joint
+    brakes, holds there for ``hold_s`` and runs its error recovery: the current BO's ``recover``
+    (with recovery on), else the run ends as ``reflex``. Every default was chosen at the training
+    positions only (docs/disturbances.md, "The reflex")."""
 
     force_n: Vec3 = Field(
         REFLEX_FORCE_N,
@@ -818,16 +820,20 @@ class Reflex(_Strict):
         0.5,
         gt=0,
         le=MAX_POST_ROLL_S,
-        description="How long the stopped robot holds the pose it had when the reflex tripped [s], "
+        description="How long the stopped robot stays on its brakes after the reflex tripped [s], "
         "before its error recovery runs; at most 5 s (MAX_POST_ROLL_S). Default 0.5 s: longer than the "
         "scenarios' pushes (at most 0.3 s), so the tool is at rest again when the recovery starts.",
     )
-    stiffness: Vec6 = Field(
-        REFLEX_STIFFNESS,
-        description="K_C of the stop's hold, critically damped, no force control [N/m, Nm/rad]. Default "
-        "3000 N/m and 300 Nm/rad: libfranka's default Cartesian impedance (its examples' "
-        "setDefaultBehavior); a 50 N push displaces the tool 17 mm, where the post-roll's 700 N/m "
-        "would give 71 mm.",
+    brake_damping_nms_rad: float = Field(
+        REFLEX_BRAKE_DAMPING_NMS_RAD,
+        gt=0,
+        le=MAX_REFLEX_BRAKE_DAMPING_NMS_RAD,
+        description="The stop's joint brakes, each a viscous damping on its arm joint [Nm s/rad] "
+        "(MuJoCo's implicit joint damping, stable at any value) while the controller commands gravity "
+        "compensation alone; at most 1e6. Default 1e4: a 50 N push 0.5 m from a joint (25 Nm) creeps "
+        "2.5 mrad/s, about 0.4 mm at the tool over a 0.3 s push. A Cartesian hold at libfranka's "
+        "3000 N/m and 300 Nm/rad, switched in against a pushed tool, asked more than the joints' "
+        "87 Nm, and the clipped torques let the tool run away (peg-lt at T2, seed 1001).",
     )
 
     @field_validator("force_n", "torque_nm")
@@ -840,12 +846,6 @@ class Reflex(_Strict):
         )
         if not all(0 < x <= top for x in v):
             raise ValueError(f"each threshold must be in (0, {top:g}] ({name}), got {list(v)}")
-        return v
-
-    @field_validator("stiffness")
-    @classmethod
-    def _stiffness_non_negative(cls, v: Vec6) -> Vec6:
-        _positive(v, "stiffness")
         return v
 
 
