@@ -331,7 +331,8 @@ def lopo_totals(sides: Mapping[str, Mapping[str, Any]]) -> str:
         rows.append(
             (
                 name,
-                f"{runs['n_runs'] - runs.get('disturbed', 0)} + {runs.get('disturbed', 0)}",
+                f"{runs['n_runs'] - runs.get('disturbed', 0)} + {runs.get('disturbed', 0)}"
+                + (f" ({runs['failed']} failed)" if runs.get("failed") else ""),
                 f"{train['chosen_epoch']} of {train['epochs_run']}",
                 f"{t['n_segments']} ({t['on_arrival']})",
                 f"**{t['early']}**",

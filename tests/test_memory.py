@@ -36,7 +36,7 @@ from blendctl.memory.dataset import (
     window_ends,
 )
 from blendctl.memory.detector import Detector, MovingAverageTrigger, first_fire
-from blendctl.memory.label import LABELLER, BOLabel, RunLabels, write_labels
+from blendctl.memory.label import LABELLER, NO_EVENT, BOLabel, RunLabels, label_run, write_labels
 from blendctl.memory.model import (
     FORMAT_VERSION,
     WINDOW,
@@ -52,6 +52,7 @@ from blendctl.memory.train import (
     TrainConfig,
     detector_metrics,
     feature_stats,
+    summarise_rows,
     train_model,
 )
 from blendctl.recipe import load_recipe, recipes_dir
@@ -634,3 +635,70 @@ def test_the_replay_is_split_into_undisturbed_and_disturbed_runs(runs: list[Labe
     clean, disturbed = totals.part(False), totals.part(True)
     assert clean.n_segments == len(runs) and disturbed.n_segments == 1
     assert clean.early + disturbed.early == totals.early and clean.misses + disturbed.misses == totals.misses
+
+
+# --- failed disturbed attempts -----------------------------------------------------------------
+
+
+def _write_failed_log(path: Path, seed: int, *, disturbed: bool, n: int = 2500) -> Path:
+    """A touch run whose establish contact never ends (the tool pushed off the plate: f_z stays
+    at noise) and times out at the log's end; pushed 0.2 s into it when ``disturbed``."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 1e-3
+    pqm = rng.normal(0.0, 0.3, size=(n, 32)).astype(np.float32)
+    meta = {"process": "touch", "position": "T2", "method": "delayed_oracle", "seed": str(seed)}
+    meta["recipe_yaml"] = TOUCH_TEXT
+    with RunLogWriter(path, meta, {"pqm": 32}) as log:
+        log.event(0.0, "bo_start", index=0, bo="move_to_pose")
+        for k in range(n):
+            if k == 1000:
+                log.event(t[k], "bo_end", index=0, bo="move_to_pose")
+                log.event(t[k], "blend_start", src=0, dst=1)
+            if k == 1500:
+                log.event(t[k], "blend_end", bo="establish_contact")
+            if disturbed and k == 1700:
+                log.event(t[k], "disturbance", what="push", index=0, during="establish_contact")
+            if disturbed and k == 1850:
+                log.event(t[k], "disturbance_end", what="push", index=0)
+            log.step(float(t[k]), pqm[k])
+        log.close("failure", "bo_timeout", detail="BO 1 (establish_contact) did not end within 1.5 s")
+    return path
+
+
+def test_a_failed_disturbed_attempt_teaches_its_failed_bo_as_negatives_only(tmp_path: Path) -> None:
+    """The labeller marks the BO a failed run failed in as ``no_event``; the training takes a
+    disturbed such run beside the capped sets, with negatives only; an undisturbed failure is left
+    out; the replay counts any fire in it as early and none as no miss."""
+    folder = tmp_path / "logs"
+    folder.mkdir()
+    for i in range(3):
+        _standin_label(_write_log(folder / f"ok-{i}.mcap", 1000 + i, true_end_s=1.7, position=f"T{i + 1}"))
+    failed = _write_failed_log(folder / "failed-pushed.mcap", 2000, disturbed=True)
+    undisturbed = _write_failed_log(folder / "failed-plain.mcap", 2001, disturbed=False)
+    for log in (failed, undisturbed):
+        (bo,) = label_run(read_run(log)).bos
+        assert (bo.kind, bo.method) == ("establish_contact", NO_EVENT)
+        assert bo.label_s == bo.segment_end_s == pytest.approx(2.499)  # the run's end
+        write_labels(log, label_run(read_run(log)))
+    notes: list[str] = []
+    runs = load_runs(folder, notes.append)
+    assert any("failed-plain" in n and "undisturbed failed run" in n for n in notes)
+    (pushed,) = [r for r in runs if r.failed]
+    (seg,) = pushed.segments
+    assert pushed.is_disturbed and seg.no_event and seg.label == seg.end + 1
+    # chosen beside the capped sets: one undisturbed run at most, and the failed one on top
+    chosen = select_runs(runs, "establish_contact", seed=0, max_runs=1)
+    assert [r.failed for r in chosen].count(True) == 1 and len(chosen) == 2
+    # negatives only: every window a 0, whatever the sampling
+    counts: dict[str, int] = {}
+    _x, y = draw_windows(
+        [pushed], "establish_contact", np.random.default_rng(0), Sampling(8, 8, 8, 0.1), counts
+    )
+    assert len(y) and not y.any()
+    # the replay: a fire there is early, no fire is no miss
+    rows = [
+        {"disturbed": True, "no_event": True, "fire_s": f, "delay_s": None, "reference": NO_EVENT}
+        for f in (2.0, None)
+    ]
+    totals = summarise_rows(rows)
+    assert (totals["early"], totals["misses"], totals["fired"], totals["no_event"]) == (1, 0, 1, 2)
