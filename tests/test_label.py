@@ -273,3 +273,41 @@ def test_a_search_is_labelled_only_within_its_reach_of_the_believed_goal() -> No
                 assert reach == bo.max_radius_m + offset
             else:
                 assert reach is None
+
+
+def test_a_failed_search_is_labelled_no_event_up_to_where_it_left_the_reach(tmp_path: Path) -> None:
+    """usb: find_socket never ends and the run fails by its timeout; the tip leaves the search's
+    reach (9.5 mm) at 3.0 s, so the no-event segment ends there. The insertion after no search of
+    its own takes the process's reach (the last search's)."""
+    from blendctl.memory.label import NO_EVENT, process_reach_m
+    from blendctl.vocabulary import PQM_NAMES
+
+    text = (recipes_dir() / "usb.yaml").read_text(encoding="utf-8")
+    recipe = load_recipe(recipes_dir() / "usb.yaml")
+    search = [bo.kind for bo in recipe.bos].index("find_socket")
+    assert process_reach_m(recipe, search + 1) == process_reach_m(recipe, search) == pytest.approx(0.0095)
+    assert process_reach_m(recipe, 0) is None
+    n, t = 4000, np.arange(4000) * 1e-3
+    pqm = np.zeros((n, len(PQM_NAMES)), dtype=np.float32)
+    pqm[:, PQM_NAMES.index("dist_x")] = np.where(t >= 3.0, 0.02, 0.001)  # thrown 20 mm off at 3.0 s
+    meta = {
+        "process": "usb",
+        "position": "T1",
+        "method": "delayed_oracle",
+        "seed": "1500",
+        "recipe_yaml": text,
+    }
+    log = tmp_path / "failed.mcap"
+    with RunLogWriter(log, meta, {"pqm": len(PQM_NAMES)}) as w:
+        w.event(0.0, "bo_start", index=0, bo="move_to_pose")
+        w.event(0.5, "bo_end", index=0, bo="move_to_pose")
+        w.event(0.5, "blend_start", src=0, dst=1)
+        w.event(1.0, "blend_end", bo="establish_contact")
+        w.event(1.5, "bo_end", index=1, bo="establish_contact")
+        w.event(1.5, "blend_start", src=1, dst=search)
+        w.event(2.0, "blend_end", bo="find_socket")
+        for k in range(n):
+            w.step(float(t[k]), pqm[k])
+        w.close("failure", "bo_timeout", detail="BO 2 (find_socket) did not end")
+    bo = next(b for b in label_run(read_run(log)).bos if b.kind == "find_socket")
+    assert bo.method == NO_EVENT and bo.segment_end_s == bo.label_s == pytest.approx(2.999)

@@ -85,9 +85,12 @@ the robot knows) are left out of a search BO's change-point search too.
 Failed runs. A run that failed in a BO with a model -- its timeout or no progress (a recorded
 attempt whose push knocked the peg out of the hole, or threw the plug off the socket's lead-in)
 -- holds that BO's segment with no event in it: the delayed oracle never switched, the BO never
-met its goal. It is labelled ``no_event`` at the segment's end (the run's end); the training
-takes its windows as negatives only (:mod:`blendctl.memory.dataset`). The BOs before it are
-labelled as in any run.
+met its goal. It is labelled ``no_event`` at the segment's end: the run's end, or the moment the
+tip first left the process's reach of the believed goal (the last search's, as below), since past
+it the tool is where no goal can be -- a peg pushed off the block drops to the table, 22 mm below
+the believed surface and 30 mm aside, as deep as an insertion; the segment is dropped if that came
+before the BO was current. The training takes its windows as negatives only
+(:mod:`blendctl.memory.dataset`). The BOs before it are labelled as in any run.
 
 Labels are stored beside the log as ``<log>.labels.json`` (:func:`write_labels`, atomic);
 the log itself is never rewritten.
@@ -447,6 +450,33 @@ def search_reach_m(recipe: Recipe, index: int) -> float | None:
     return float(radius) + recipe.simulation.randomisation.fixture_offset_m
 
 
+def process_reach_m(recipe: Recipe, index: int) -> float | None:
+    """The reach of the last spiral search at or before BO ``index`` [m] (:func:`search_reach_m`):
+    where in xy the process's goal can lie; ``None`` before any search."""
+    for i in range(index, -1, -1):
+        reach = search_reach_m(recipe, i)
+        if reach is not None:
+            return reach
+    return None
+
+
+def _within_reach(run: RunLog, seg: _Segment, reach_m: float | None, dt_s: float) -> _Segment | None:
+    """A failed BO's segment up to where the tip first left the process's reach of the believed
+    goal (``None`` if it left before the BO was current): past it the tool is where no goal can
+    be, off the part (a peg pushed off the block drops to the table, as deep as a find)."""
+    if reach_m is None:
+        return seg
+    t = run.t_s
+    i0 = int(np.searchsorted(t, seg.start_s - 0.5 * dt_s))
+    i1 = int(np.searchsorted(t, seg.end_s - 0.5 * dt_s))
+    pqm = run.fields["pqm"][i0 : i1 + 1]
+    off = np.hypot(pqm[:, _PQM_INDEX["dist_x"]], pqm[:, _PQM_INDEX["dist_y"]]) > reach_m
+    if not off.any():
+        return seg
+    end_s = float(t[i0 + int(np.argmax(off))]) - dt_s
+    return replace(seg, end_s=end_s) if end_s > seg.full_s else None
+
+
 def _label_segment(
     run: RunLog,
     seg: _Segment,
@@ -524,6 +554,11 @@ def label_run(run: RunLog) -> RunLabels:
     recipe = run_recipe(run)
     labels: dict[int, BOLabel] = {}
     for seg in segs:
+        if seg.failed:
+            within = _within_reach(run, seg, process_reach_m(recipe, seg.index), dt_s)
+            if within is None:
+                continue
+            seg = within
         reach = search_reach_m(recipe, seg.index)
         label_s, search_s, method = _label_segment(
             run, seg, labels.get(seg.index - 1), dt_s, disturbed, reach
