@@ -55,7 +55,7 @@ from blendctl.memory.train import (
     summarise_rows,
     train_model,
 )
-from blendctl.recipe import load_recipe, recipes_dir
+from blendctl.recipe import load_recipe, models_dir, recipes_dir
 from blendctl.runlog import RunLogWriter, read_run
 
 TOUCH_TEXT = (recipes_dir() / "touch.yaml").read_text(encoding="utf-8")
@@ -702,3 +702,39 @@ def test_a_failed_disturbed_attempt_teaches_its_failed_bo_as_negatives_only(tmp_
     ]
     totals = summarise_rows(rows)
     assert (totals["early"], totals["misses"], totals["fired"], totals["no_event"]) == (1, 0, 1, 2)
+
+
+@pytest.mark.parametrize("off_m", [0.005, 0.02])
+def test_a_search_detector_ends_its_bo_only_within_the_searchs_reach(off_m: float) -> None:
+    """usb's find_socket with the shipped model and a threshold it always passes: within the
+    search's 9.5 mm reach of the believed goal it ends the BO, 20 mm off (a plug pushed down the
+    housing's flank) it does not."""
+    from states import make_state
+
+    from blendctl.switching.base import SwitchInput
+    from blendctl.switching.learned import LearnedPolicy
+    from blendctl.vocabulary import EndCause
+
+    recipe = load_recipe(recipes_dir() / "usb.yaml")
+    index = [bo.kind for bo in recipe.bos].index("find_socket")
+    bo = recipe.bos[index]
+    assert bo.termination.learned is not None
+    learned = bo.termination.learned.model_copy(update={"threshold": 1e-9, "moving_average": 1})
+    bo = bo.model_copy(update={"termination": bo.termination.model_copy(update={"learned": learned})})
+    recipe = recipe.model_copy(update={"bos": [*recipe.bos[:index], bo, *recipe.bos[index + 1 :]]})
+    policy = LearnedPolicy.for_recipe(recipe, models_dir())
+    policy._pipelined = False  # the answer at the tick it is asked, not the next
+    try:
+        policy.bo_started(index, bo)
+        state = make_state()
+        goal = state.position.copy()
+        goal[0] -= off_m
+        inp = SwitchInput(bo, 1.0, state, np.zeros(32), goal, np.eye(3))
+        ends = []
+        for _ in range(WINDOW + 2 * recipe.simulation.detector_every_n_steps):
+            policy.observe(np.zeros(32))
+            ends.append(policy.done(inp, state.position))
+        assert policy.detector_output()[1] > 1e-9  # the detector's mean passed the threshold
+        assert (EndCause.DETECTOR in ends) == (off_m < 0.0095)
+    finally:
+        policy.close()

@@ -7,6 +7,12 @@ its detector runs every ``detector_every_n_steps`` steps on that window; the out
 which the mean exceeds delta (13): the executor then starts the sigmoid blend into the next BO.
 BOs without a model end on their recipe condition. The policy sees only what a real robot has:
 the PQMs of the proprioceptive state, never the ground truth.
+
+A search's detector ends its BO only while the tip is within the search's reach of the believed
+goal (:func:`~blendctl.memory.label.search_reach_m`: the spiral's radius plus the fixture's offset
+tolerance, the recipe's own geometry): the mouth cannot lie farther out, and a plug pushed 16-27
+mm off the USB socket drops 4-9 mm down the housing's flank, as deep as a find. The labeller
+applies the same rule to the training runs.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.errors import ModelError
 from blendctl.memory.detector import Detector, MovingAverageTrigger
+from blendctl.memory.label import search_reach_m
 from blendctl.memory.model import model_paths
 from blendctl.state import F64
 from blendctl.switching.base import (
@@ -47,12 +54,21 @@ class LearnedPolicy(SwitchingPolicy):
             20 steps take on one core (~3 ms), so on a second core it is nearly free; the
             answers, and so the runs, stay deterministic (the loop waits for each at a fixed
             step). False: call it in the loop, no latency.
+        reach_m: Per search BO index, its reach of the believed goal in xy [m]: its detector ends
+            it only within (the module docstring); BOs not named are not gated.
     """
 
     name = Method.LEARNED
 
-    def __init__(self, detectors: dict[int, Detector], every_n_steps: int, pipelined: bool = True) -> None:
+    def __init__(
+        self,
+        detectors: dict[int, Detector],
+        every_n_steps: int,
+        pipelined: bool = True,
+        reach_m: dict[int, float] | None = None,
+    ) -> None:
         self._detectors = detectors
+        self._reach_m = reach_m or {}
         self._every = every_n_steps
         self._pipelined = pipelined
         self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="detector")
@@ -97,7 +113,8 @@ class LearnedPolicy(SwitchingPolicy):
             elif bo.kind not in cache[learned.model].sidecar["kinds"]:
                 raise ModelError(f"{models_dir / learned.model}: does not serve BO kind {bo.kind!r}")
             detectors[index] = cache[learned.model]
-        return cls(detectors, recipe.simulation.detector_every_n_steps)
+        reach = {i: r for i in detectors if (r := search_reach_m(recipe, i)) is not None}
+        return cls(detectors, recipe.simulation.detector_every_n_steps, reach_m=reach)
 
     def observe(self, pqm: F64) -> None:
         """Append this step's s_t to the window (every step, blends included)."""
@@ -122,7 +139,12 @@ class LearnedPolicy(SwitchingPolicy):
         """Detector every N steps with the moving average and threshold, else the recipe condition."""
         if self._trigger is None:
             return condition_cause(inp, start_position)
-        return EndCause.DETECTOR if self._fired() else None
+        fired = self._fired()
+        reach = self._reach_m.get(self._index)
+        if fired and reach is not None:  # a search ends only where its goal can be
+            off = inp.state.position[:2] - inp.goal_position[:2]
+            fired = math.hypot(float(off[0]), float(off[1])) <= reach
+        return EndCause.DETECTOR if fired else None
 
     def _fired(self) -> bool:
         """Whether the detector's moving average exceeds delta at this step (13)."""
