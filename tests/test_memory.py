@@ -689,6 +689,12 @@ def test_a_failed_disturbed_attempt_teaches_its_failed_bo_as_negatives_only(tmp_
     # chosen beside the capped sets: one undisturbed run at most, and the failed one on top
     chosen = select_runs(runs, "establish_contact", seed=0, max_runs=1)
     assert [r.failed for r in chosen].count(True) == 1 and len(chosen) == 2
+    import blendctl.memory.dataset as dataset
+
+    left_out = dataset.FAILED_ATTEMPTS_LEFT_OUT | {"establish_contact"}
+    with pytest.MonkeyPatch.context() as mp:  # a model that trains without them (find_hole)
+        mp.setattr(dataset, "FAILED_ATTEMPTS_LEFT_OUT", left_out)
+        assert not [r for r in select_runs(runs, "establish_contact", seed=0, max_runs=1) if r.failed]
     # negatives only: every window a 0, whatever the sampling
     counts: dict[str, int] = {}
     _x, y = draw_windows(

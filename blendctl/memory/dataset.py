@@ -98,6 +98,13 @@ flank, as deep as a find; with 0.2 s the find-socket detector fired 0.6-0.7 s af
 of 40 held-out disturbed runs (0 with 1.0 s). With 1.0 s the find-hole detector missed 29 of 40
 undisturbed held-out segments (5 with 0.2 s, no early fire either way)."""
 
+FAILED_ATTEMPTS_LEFT_OUT: frozenset[str] = frozenset({"find_hole"})
+"""Models that train without the recorder's failed disturbed attempts (:func:`select_runs`), chosen
+by the leave-one-position-out replay at the training positions: with its 7 no-event segments the
+find-hole detector missed 31 of 40 undisturbed held-out segments at its chosen epoch (4; at epoch
+8 it fired early twice and missed 24), without them 5 (no early fire either way). Find socket
+(12 segments: 0 early, 6 missed, was 7) and insert (2: 0 early, 6 missed, as before) take them."""
+
 DEFAULT_AFTERMATH_S = 0.2
 """:data:`AFTERMATH_S` of the models it does not name [s]."""
 
@@ -454,7 +461,7 @@ def select_runs(
 ) -> list[LabelledRun]:
     """At most ``max_runs`` undisturbed runs with a ``model`` segment and at most ``max_runs``
     disturbed successful ones, each set spread over (process, position) (:func:`_spread`), and
-    every disturbed failed run with one; sorted by name.
+    every disturbed failed run with one (none for :data:`FAILED_ATTEMPTS_LEFT_OUT`); sorted by name.
 
     The disturbed runs come beside the undisturbed ones, not in their place: the paper's
     count (below 40) is of runs that show the process, and the disturbed runs show what is not
@@ -465,6 +472,8 @@ def select_runs(
     clean = [r for r in runs if not r.is_disturbed]
     disturbed = [r for r in runs if r.is_disturbed and not r.failed]
     failed = [r for r in runs if r.is_disturbed and r.failed and r.segments_for(model)]
+    if model in FAILED_ATTEMPTS_LEFT_OUT:
+        failed = []
     chosen = _spread(clean, model, seed, max_runs) + _spread(disturbed, model, seed, max_runs) + failed
     return sorted(chosen, key=lambda r: r.name)
 
