@@ -710,11 +710,12 @@ def test_a_failed_disturbed_attempt_teaches_its_failed_bo_as_negatives_only(tmp_
     assert (totals["early"], totals["misses"], totals["fired"], totals["no_event"]) == (1, 0, 1, 2)
 
 
+@pytest.mark.parametrize("kind", ["find_socket", "plug"])
 @pytest.mark.parametrize("off_m", [0.005, 0.02])
-def test_a_search_detector_ends_its_bo_only_within_the_searchs_reach(off_m: float) -> None:
-    """usb's find_socket with the shipped model and a threshold it always passes: within the
-    search's 9.5 mm reach of the believed goal it ends the BO, 20 mm off (a plug pushed down the
-    housing's flank) it does not."""
+def test_a_detector_ends_its_bo_only_within_the_processs_reach(off_m: float, kind: str) -> None:
+    """usb's find_socket and plug with the shipped models and a threshold they always pass: within
+    the search's 9.5 mm reach of the believed goal each ends its BO, 20 mm off (a plug pushed down
+    the housing's flank) neither does."""
     from states import make_state
 
     from blendctl.switching.base import SwitchInput
@@ -722,7 +723,7 @@ def test_a_search_detector_ends_its_bo_only_within_the_searchs_reach(off_m: floa
     from blendctl.vocabulary import EndCause
 
     recipe = load_recipe(recipes_dir() / "usb.yaml")
-    index = [bo.kind for bo in recipe.bos].index("find_socket")
+    index = [bo.kind for bo in recipe.bos].index(kind)
     bo = recipe.bos[index]
     assert bo.termination.learned is not None
     learned = bo.termination.learned.model_copy(update={"threshold": 1e-9, "moving_average": 1})

@@ -8,11 +8,13 @@ which the mean exceeds delta (13): the executor then starts the sigmoid blend in
 BOs without a model end on their recipe condition. The policy sees only what a real robot has:
 the PQMs of the proprioceptive state, never the ground truth.
 
-A search's detector ends its BO only while the tip is within the search's reach of the believed
-goal (:func:`~blendctl.memory.label.search_reach_m`: the spiral's radius plus the fixture's offset
-tolerance, the recipe's own geometry): the mouth cannot lie farther out, and a plug pushed 16-27
-mm off the USB socket drops 4-9 mm down the housing's flank, as deep as a find. The labeller
-applies the same rule to the training runs.
+A detector ends its BO only while the tip is within the process's reach of the believed goal,
+from its spiral search on (:func:`~blendctl.memory.label.process_reach_m`: the spiral's radius
+plus the fixture's offset tolerance, the recipe's own geometry): the mouth, and so the socket or
+the hole's floor, cannot lie farther out. A plug pushed 16-27 mm off the USB socket drops 4-9 mm
+down the housing's flank, as deep as a find; a peg pushed off the block during its insertion
+lands on the table 22 mm below the surface and 26 mm aside, pressed as at the hole's floor. The
+labeller applies the same rule to the training runs.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ import numpy as np
 from blendctl import recipe as rc
 from blendctl.errors import ModelError
 from blendctl.memory.detector import Detector, MovingAverageTrigger
-from blendctl.memory.label import search_reach_m
+from blendctl.memory.label import process_reach_m
 from blendctl.memory.model import model_paths
 from blendctl.state import F64
 from blendctl.switching.base import (
@@ -54,8 +56,8 @@ class LearnedPolicy(SwitchingPolicy):
             20 steps take on one core (~3 ms), so on a second core it is nearly free; the
             answers, and so the runs, stay deterministic (the loop waits for each at a fixed
             step). False: call it in the loop, no latency.
-        reach_m: Per search BO index, its reach of the believed goal in xy [m]: its detector ends
-            it only within (the module docstring); BOs not named are not gated.
+        reach_m: Per BO index, the process's reach of the believed goal in xy [m]: its detector
+            ends it only within (the module docstring); BOs not named are not gated.
     """
 
     name = Method.LEARNED
@@ -113,7 +115,7 @@ class LearnedPolicy(SwitchingPolicy):
             elif bo.kind not in cache[learned.model].sidecar["kinds"]:
                 raise ModelError(f"{models_dir / learned.model}: does not serve BO kind {bo.kind!r}")
             detectors[index] = cache[learned.model]
-        reach = {i: r for i in detectors if (r := search_reach_m(recipe, i)) is not None}
+        reach = {i: r for i in detectors if (r := process_reach_m(recipe, i)) is not None}
         return cls(detectors, recipe.simulation.detector_every_n_steps, reach_m=reach)
 
     def observe(self, pqm: F64) -> None:
@@ -141,7 +143,7 @@ class LearnedPolicy(SwitchingPolicy):
             return condition_cause(inp, start_position)
         fired = self._fired()
         reach = self._reach_m.get(self._index)
-        if fired and reach is not None:  # a search ends only where its goal can be
+        if fired and reach is not None:  # a BO ends only where the process's goal can be
             off = inp.state.position[:2] - inp.goal_position[:2]
             fired = math.hypot(float(off[0]), float(off[1])) <= reach
         return EndCause.DETECTOR if fired else None
