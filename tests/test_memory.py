@@ -66,6 +66,16 @@ FZ = 14
 # --- synthetic labelled logs -----------------------------------------------------------------
 
 
+def _touch_bo_events(log: RunLogWriter, k: int, t_s: float) -> None:
+    """A synthetic touch run's BO events at step ``k``: move-to-pose ends at 1.0 s and establish
+    contact blends in until 1.5 s."""
+    if k == 1000:
+        log.event(t_s, "bo_end", index=0, bo="move_to_pose")
+        log.event(t_s, "blend_start", src=0, dst=1)
+    if k == 1500:
+        log.event(t_s, "blend_end", bo="establish_contact")
+
+
 def _write_log(path: Path, seed: int, *, true_end_s: float, position: str = "T1", n: int = 2500) -> Path:
     """A touch run: move-to-pose [0, 1.0) s, establish contact [1.0, end] s (blended in until
     1.5 s), f_z steps up at ``true_end_s`` (plus noise), the BO ends 0.4 s later (the delayed
@@ -80,11 +90,7 @@ def _write_log(path: Path, seed: int, *, true_end_s: float, position: str = "T1"
     with RunLogWriter(path, meta, {"pqm": 32}) as log:
         log.event(0.0, "bo_start", index=0, bo="move_to_pose")
         for k in range(n):
-            if k == 1000:
-                log.event(t[k], "bo_end", index=0, bo="move_to_pose")
-                log.event(t[k], "blend_start", src=0, dst=1)
-            if k == 1500:
-                log.event(t[k], "blend_end", bo="establish_contact")
+            _touch_bo_events(log, k, float(t[k]))
             if abs(t[k] - true_end_s) < 5e-4:
                 log.event(t[k], "true_end", index=1, bo="establish_contact")
             log.step(float(t[k]), pqm[k])
@@ -651,11 +657,7 @@ def _write_failed_log(path: Path, seed: int, *, disturbed: bool, n: int = 2500) 
     with RunLogWriter(path, meta, {"pqm": 32}) as log:
         log.event(0.0, "bo_start", index=0, bo="move_to_pose")
         for k in range(n):
-            if k == 1000:
-                log.event(t[k], "bo_end", index=0, bo="move_to_pose")
-                log.event(t[k], "blend_start", src=0, dst=1)
-            if k == 1500:
-                log.event(t[k], "blend_end", bo="establish_contact")
+            _touch_bo_events(log, k, float(t[k]))
             if disturbed and k == 1700:
                 log.event(t[k], "disturbance", what="push", index=0, during="establish_contact")
             if disturbed and k == 1850:
