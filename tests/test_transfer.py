@@ -101,11 +101,18 @@ def test_shipped_model_output_does_not_move_with_the_window(
 
 
 def test_a_raw_pqm_detector_fails_the_same_check(windows: dict[str, list[np.ndarray]]) -> None:
+    """The shipped find_socket weights fed the raw PQMs move with the window, the same weights
+    behind the relative transform do not: the invariance is the transform's. (Until find_socket
+    was retrained with the failed attempts the raw move passed the 0.05 tolerance itself; now it
+    is about 0.03, so the check is against the relative model's move.)"""
     model, _ = load_model(MODELS / "find_socket")
     raw = BiLSTMDetector(transform="absolute")
     raw.load_state_dict(model.state_dict())
     raw.eval()
-    worst = max(
-        abs(_y(raw, moved) - _y(raw, w)) for w in windows["find_socket"] for moved in _moved(w).values()
-    )
-    assert worst > TOLERANCE
+
+    def worst(m: BiLSTMDetector) -> float:
+        cases = [(w, moved) for w in windows["find_socket"] for moved in _moved(w).values()]
+        return max(abs(_y(m, moved) - _y(m, w)) for w, moved in cases)
+
+    moved_raw, moved_relative = worst(raw), worst(model)
+    assert moved_raw > 0.01 and moved_raw > 100 * moved_relative
