@@ -255,9 +255,9 @@ class BOSequencer:
         """Whether the running transition is a recovery (back to an earlier BO)."""
         self.hold: Hold | None = None
         """The post-roll hold, from when the last BO ended."""
-        self.stop: Hold | None = None
+        self.stop: Reference | None = None
         """The reflex stop, from when the reflex tripped until the error recovery runs: the pose it
-        tripped at (its ``ref``); the executor brakes the joints meanwhile, no wrench is commanded."""
+        tripped at; the executor brakes the joints meanwhile, no wrench is commanded."""
         self.stopped_at_s: float | None = None
         """When the reflex tripped [s]; None outside a reflex stop."""
         self.finished_at_s: float | None = None
@@ -309,9 +309,9 @@ class BOSequencer:
             if self.stop is not None:  # stopped on the brakes: no BO acts, nothing is switched
                 return Command(
                     self._no_weights,
-                    self.stop.ref.wrench,
-                    self.stop.ref.wrench,
-                    self.stop.ref,
+                    self.stop.wrench,
+                    self.stop.wrench,
+                    self.stop,
                     self.current,
                     0.0,
                     tuple(events),
@@ -367,7 +367,9 @@ class BOSequencer:
             return
         if self.blend_start_s is not None:  # a blend is cut short: its target is the BO that stops
             events.append(self._complete_blend(tank_j))
-        self.stop, self.stopped_at_s = Hold(np.zeros(6), state), t_s  # on the brakes: no task wrench
+        zero = np.zeros(6)  # on the brakes: the pose it tripped at, no motion, no task wrench
+        ref = Reference(state.position.copy(), state.rotation.copy(), zero, zero, zero)
+        self.stop, self.stopped_at_s = ref, t_s
         bo = self._labels[self.current]
         unit = "N" if trip.axis.startswith("f") else "Nm"
         self._stop_detail = (
