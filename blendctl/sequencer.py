@@ -154,6 +154,12 @@ class Slot:
         return self.parts[0], ref
 
 
+def _at_rest(state: RobotState) -> Reference:
+    """The reference of a tool held where it is: ``state``'s pose, no twist, no force target."""
+    zero = np.zeros(6)
+    return Reference(state.position.copy(), state.rotation.copy(), zero, zero, zero)
+
+
 class Hold:
     """The post-roll: hold the pose the tool has when the last BO ends; no force target, no motion.
 
@@ -171,8 +177,7 @@ class Hold:
             force_i=0.0,
             integral_limit=1.0,
         )
-        zero = np.zeros(6)
-        self.ref = Reference(state.position.copy(), state.rotation.copy(), zero, zero, zero)
+        self.ref = _at_rest(state)
         self._integral = np.zeros(6)
 
     def control(self, state: RobotState, dt_s: float) -> F64:
@@ -367,9 +372,7 @@ class BOSequencer:
             return
         if self.blend_start_s is not None:  # a blend is cut short: its target is the BO that stops
             events.append(self._complete_blend(tank_j))
-        zero = np.zeros(6)  # on the brakes: the pose it tripped at, no motion, no task wrench
-        ref = Reference(state.position.copy(), state.rotation.copy(), zero, zero, zero)
-        self.stop, self.stopped_at_s = ref, t_s
+        self.stop, self.stopped_at_s = _at_rest(state), t_s  # on the brakes: no motion, no task wrench
         bo = self._labels[self.current]
         unit = "N" if trip.axis.startswith("f") else "Nm"
         self._stop_detail = (

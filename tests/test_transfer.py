@@ -104,7 +104,7 @@ def test_a_raw_pqm_detector_fails_the_same_check(windows: dict[str, list[np.ndar
     """The shipped find_socket weights fed the raw PQMs move with the window, the same weights
     behind the relative transform do not: the invariance is the transform's. (Until find_socket
     was retrained with the failed attempts the raw move passed the 0.05 tolerance itself; now it
-    is about 0.03, so the check is against the relative model's move.)"""
+    is 0.023 against the relative model's 6e-6, so the check is against the relative model's move.)"""
     model, _ = load_model(MODELS / "find_socket")
     raw = BiLSTMDetector(transform="absolute")
     raw.load_state_dict(model.state_dict())
