@@ -227,6 +227,37 @@ def test_chamfer_captures_a_peg_within_its_capture_radius(
         assert not out["flags"]["hole_found"] and not out["flags"]["inserted"]
 
 
+@pytest.mark.parametrize("cls", [PegHole6mm, PegHole3mm])
+@pytest.mark.parametrize(
+    ("fraction", "height_m", "found"),
+    [
+        (0.75, None, True),  # resting on the chamfer (a recorded T2 run: 0.76 mm off, 0.26 mm down)
+        (0.95, None, False),  # resting near the chamfer's rim, 0.05 mm down: not yet in the mouth
+        (0.5, -0.00005, False),  # over the mouth 0.05 mm below the top, not yet on the chamfer
+        (1.05, None, False),  # its far edge on the flat top, within the lateral margin
+    ],
+)
+def test_hole_found_is_the_peg_end_on_the_chamfer(
+    cls: type[PegHole], fraction: float, height_m: float | None, found: bool
+) -> None:
+    """``hole_found`` for an upright peg held ``fraction`` x the capture radius off the axis.
+
+    Held at ``height_m`` below the top surface, or (``None``) where its end rests: on the
+    45-degree chamfer at depth capture radius - offset, on the flat top beyond it. Found once it
+    is at least FOUND_DROP_M down, however long it rests there.
+    """
+    hole = cls()
+    offset_m = fraction * hole.capture_radius_m
+    target_m = -max(0.0, hole.capture_radius_m - offset_m) if height_m is None else height_m
+    model, data = _peg_scene(hole, hole.peg_diameter_m, start_xy_m=(offset_m, 0.0))
+    data.qpos[2] = target_m - 0.0005  # the tip starts 0.5 mm above the mouth
+    mujoco.mj_forward(model, data)
+    lateral, height = hole.tip_in_hole_frame(data)
+    assert lateral == pytest.approx(offset_m, abs=1e-9)
+    assert height == pytest.approx(target_m, abs=1e-9)
+    assert hole.flags(model, data, 0.0)["hole_found"] is found
+
+
 def test_tilted_hole_accepts_a_peg_free_to_turn_and_reports_depth_along_its_axis() -> None:
     """A hole tilted 2 mrad (and turned 0.5 rad) takes the LT peg held in a compliant wrist.
 
