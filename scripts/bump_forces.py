@@ -12,7 +12,7 @@ those contacts' normal-force magnitudes (the force verdict before the damage ver
 fixture's largest lag behind the clamp's set-point; then the outcome. It reads the world's
 truth through the oracle's port (the policy is wrapped, never changed), so it measures the
 kinematic bump of older code too: run it there with that code on ``PYTHONPATH``. The table of
-``docs/bump-model.md`` was made with it. ``--set simulation.max_contact_force_n=1e9`` lets the
+``docs/bump-model.md`` was made with it. ``--set simulation.max_contact_force_n=1.0e+9`` lets the
 old code run past its force verdict.
 """
 

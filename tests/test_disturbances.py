@@ -363,12 +363,12 @@ def test_the_clamp_holds_its_part_up_to_its_holding_force() -> None:
 def test_a_2mm_bump_with_the_peg_engaged_drags_it_within_what_the_springs_explain(
     tmp_path: Path,
 ) -> None:
-    # peg-lt at training position T1, oracle, seed 1, the shift-insert-2mm scenario: the bump comes
-    # 0.1-0.4 s into the insert, the peg a few mm deep in the bore (15 um clearance).
+    # peg-lt at training position T1, oracle, seed 1, the shift-insert-2mm scenario's bump, 0.6 s
+    # into the insert: the peg 5 mm deep in the bore (15 um clearance). The scenario's own 0.1-0.4 s
+    # mostly meets it still on the chamfer, where the part's slope strikes it (docs/bump-model.md).
     path = recipes_dir() / "peg-lt.yaml"
-    recipe, text = rc.apply_overrides(
-        path.read_text(encoding="utf-8"), list(scenarios.overrides("shift-insert-2mm")), path.name
-    )
+    sets = [*scenarios.overrides("shift-insert-2mm"), "simulation.disturbances.0.after_s=[0.6, 0.6]"]
+    recipe, text = rc.apply_overrides(path.read_text(encoding="utf-8"), sets, path.name)
     truth_box: list[GroundTruth] = []
 
     def factory(port: GroundTruth) -> OraclePolicy:
