@@ -60,13 +60,13 @@ Accuracy on 64 delayed-oracle runs at training positions (usb 16, peg-lt 16, peg
 within 1 ms; find_socket 16, median 1 ms, p95 42 ms, 69 % within 20 ms, 94 % within 50 ms;
 find_hole 32, median 20 ms, p95 70 ms, 50 % / 91 %, never more than 1 ms early (the mean of E_PE
 changes partway down the chamfer, after the simulator's 0.1 mm drop; against the 0.3 mm drop
-flagged before, one label lay 0.85 s early where the peg rested on the chamfer 0.15 mm down);
-insert 32, 15 ms (all 14-17 ms late: the simulator flags ``inserted`` 0.25 mm above the floor, the
-signals change where the peg bottoms out); plug 16, 27 ms (15-28 ms late, likewise: ``plugged`` is
-flagged at 11.5 of 12 mm); screw 16, 9 ms (the clutch torque and the stop of the descent seen about
-9 ms after ``seated``). The pegs' 32 runs were recorded again with the 0.1 mm flag (``blendctl
-record peg-lt peg-ht --runs 16 --seed-start 1000``), the other kinds are as first measured.
-:func:`label_run` takes about 40 ms per log.
+flagged before, one label lay 0.85 s early where the peg dropped 0.15 mm and then crept the rest of
+the way); insert 32, 15 ms (all 14-17 ms late: the simulator flags ``inserted`` 0.25 mm above the
+floor, the signals change where the peg bottoms out); plug 16, 27 ms (15-28 ms late, likewise:
+``plugged`` is flagged at 11.5 of 12 mm); screw 16, 9 ms (the clutch torque and the stop of the
+descent seen about 9 ms after ``seated``). The pegs' 32 runs were recorded again with the 0.1 mm
+flag (``blendctl record peg-lt peg-ht --runs 16 --seed-start 1000``), the other kinds are as first
+measured. :func:`label_run` takes about 40 ms per log.
 
 Disturbed runs. A run recorded with disturbances (``blendctl record --disturbed``: a push on
 the tool or a bump of the fixture during a BO) holds, beside the event, the disturbance's own
