@@ -232,7 +232,7 @@ def test_chamfer_captures_a_peg_within_its_capture_radius(
     ("fraction", "height_m", "found"),
     [
         (0.75, None, True),  # resting on the chamfer (a recorded T2 run: 0.76 mm off, 0.26 mm down)
-        (0.95, None, False),  # resting near the chamfer's rim, 0.05 mm down: not yet in the mouth
+        (0.95, None, False),  # on the chamfer by its rim, 0.05 mm down: within the drop's margin
         (0.5, -0.00005, False),  # over the mouth 0.05 mm below the top, not yet on the chamfer
         (1.05, None, False),  # its far edge on the flat top, within the lateral margin
     ],
